@@ -1,0 +1,1 @@
+"""FMU sources: physics/control cores (no FMI) and thin pythonfmu wrappers."""

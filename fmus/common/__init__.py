@@ -1,0 +1,1 @@
+"""Shared physics and numerics used by several FMUs (no FMI imports)."""
