@@ -1,0 +1,270 @@
+"""Compiled right-hand side and RK4 integrator of the antagonistic PAM arm (models.md B).
+
+Loaded through `fmus.common.jit_cache.load_kernel` so its machine code persists
+across FMU extractions; `fmus.pam_plant.antagonistic_arm` is the Python interface.
+
+State (12): ``[xv1, xv1', pA1, pB1, xv2, xv2', pA2, pB2, q1, q2, q1', q2']``: spool
+positions normalised to [-1, 1] and their rates [1/s], absolute chamber pressures
+[Pa], joint angles [rad] (q2 relative to link 1) and rates [rad/s].
+
+Parameter vector: `PARAMETER_LAYOUT` (built by the interface module; pairs of
+per-joint entries are adjacent so joint j reads ``index + j``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from fmus.common import planar_two_link
+from fmus.common.friction import end_stop_torque, smooth_friction
+from fmus.common.pam import mas_force, mas_volume, mas_volume_rate
+from fmus.common.pneumatics import (chamber_gas_energy, chamber_pressure_rate,
+                                    orifice_mass_flow, series_conductance)
+from fmus.common.rk4 import rk4_stage, rk4_update, substep_count
+
+PARAMETER_LAYOUT = (
+    "supply_pressure_absolute", "atmospheric_pressure", "valve_max_conductance",
+    "critical_pressure_ratio", "laminar_pressure_ratio",
+    "valve1_null_leakage", "valve2_null_leakage", "tube1_conductance", "tube2_conductance",
+    "spool_natural_frequency", "spool_damping_ratio",
+    "pam_force_area_a", "pam_force_area_b", "pam_rest_length", "pam_initial_contraction",
+    "pulley_radius", "chamber_base_volume", "polytropic_index",
+    "joint1_viscous_friction", "joint2_viscous_friction",
+    "joint1_coulomb_friction", "joint2_coulomb_friction", "friction_velocity_scale",
+    "joint1_limit", "joint2_limit", "end_stop_stiffness", "end_stop_damping", "end_stop_transition",
+    "m11_constant", "m12_constant", "m22", "coupling", "first_moment_1", "first_moment_2",
+    "gravity", "integration_step",
+)
+_INDEX = {name: i for i, name in enumerate(PARAMETER_LAYOUT)}
+SUPPLY = _INDEX["supply_pressure_absolute"]
+ATMOSPHERE = _INDEX["atmospheric_pressure"]
+VALVE_CONDUCTANCE = _INDEX["valve_max_conductance"]
+CRITICAL_RATIO = _INDEX["critical_pressure_ratio"]
+LAMINAR_RATIO = _INDEX["laminar_pressure_ratio"]
+NULL_LEAKAGE = _INDEX["valve1_null_leakage"]
+TUBE_CONDUCTANCE = _INDEX["tube1_conductance"]
+SPOOL_FREQUENCY = _INDEX["spool_natural_frequency"]
+SPOOL_DAMPING = _INDEX["spool_damping_ratio"]
+AREA_A = _INDEX["pam_force_area_a"]
+AREA_B = _INDEX["pam_force_area_b"]
+REST_LENGTH = _INDEX["pam_rest_length"]
+INITIAL_CONTRACTION = _INDEX["pam_initial_contraction"]
+PULLEY_RADIUS = _INDEX["pulley_radius"]
+BASE_VOLUME = _INDEX["chamber_base_volume"]
+POLYTROPIC_INDEX = _INDEX["polytropic_index"]
+VISCOUS = _INDEX["joint1_viscous_friction"]
+COULOMB = _INDEX["joint1_coulomb_friction"]
+FRICTION_SCALE = _INDEX["friction_velocity_scale"]
+JOINT_LIMIT = _INDEX["joint1_limit"]
+STOP_STIFFNESS = _INDEX["end_stop_stiffness"]
+STOP_DAMPING = _INDEX["end_stop_damping"]
+STOP_TRANSITION = _INDEX["end_stop_transition"]
+M11_CONSTANT = _INDEX["m11_constant"]
+M12_CONSTANT = _INDEX["m12_constant"]
+M22 = _INDEX["m22"]
+COUPLING = _INDEX["coupling"]
+FIRST_MOMENT_1 = _INDEX["first_moment_1"]
+FIRST_MOMENT_2 = _INDEX["first_moment_2"]
+GRAVITY = _INDEX["gravity"]
+INTEGRATION_STEP = _INDEX["integration_step"]
+
+STATE_SIZE = 12
+OUTPUT_SIZE = 8
+#: centre voltage of the 5/3 valve [V]; also what a non-finite command becomes
+CENTRE_VOLTAGE = 5.0
+MAX_VOLTAGE = 10.0
+
+
+@njit(cache=True, error_model="numpy")
+def _joint_rates_and_torque(j, x, voltage, prm, dx):
+    """Spool, valve flows and chamber pressures of joint j; returns its PAM torque [N m]."""
+    o = 4 * j
+    spool = x[o]
+    spool_rate = x[o + 1]
+    p_a = x[o + 2]
+    p_b = x[o + 3]
+    p_supply = prm[SUPPLY]
+    p_atm = prm[ATMOSPHERE]
+    b = prm[CRITICAL_RATIO]
+    r_lam = prm[LAMINAR_RATIO]
+
+    # models.md B.2 spool: 2nd order towards sat((U - 5)/5)
+    command = (voltage - CENTRE_VOLTAGE) / CENTRE_VOLTAGE
+    command = min(1.0, max(-1.0, command))
+    w = prm[SPOOL_FREQUENCY]
+    dx[o] = spool_rate
+    dx[o + 1] = w * w * (command - spool) - 2.0 * prm[SPOOL_DAMPING] * w * spool_rate
+
+    # smooth zero-lap edges s(x) = (x + sqrt(x^2 + xL^2))/2: P->A and B->R open with s(xv),
+    # A->R and P->B with s(-xv); each in series with the chamber's tubing
+    leak = prm[NULL_LEAKAGE + j]
+    root = math.sqrt(spool * spool + leak * leak)
+    c_max = prm[VALVE_CONDUCTANCE]
+    c_tube = prm[TUBE_CONDUCTANCE + j]
+    c_forward = series_conductance(c_max * 0.5 * (root + spool), c_tube)
+    c_reverse = series_conductance(c_max * 0.5 * (root - spool), c_tube)
+    mdot_a = (orifice_mass_flow(c_forward, p_supply, p_a, b, r_lam)
+              - orifice_mass_flow(c_reverse, p_a, p_atm, b, r_lam))
+    mdot_b = (orifice_mass_flow(c_reverse, p_supply, p_b, b, r_lam)
+              - orifice_mass_flow(c_forward, p_b, p_atm, b, r_lam))
+
+    # PAM A contracts as q grows: eps_A = eps0 + r q/L0, eps_B = eps0 - r q/L0
+    q = x[8 + j]
+    rate = x[10 + j]
+    length = prm[REST_LENGTH]
+    radius = prm[PULLEY_RADIUS]
+    area_a = prm[AREA_A]
+    area_b = prm[AREA_B]
+    base = prm[BASE_VOLUME]
+    n = prm[POLYTROPIC_INDEX]
+    eps_a = prm[INITIAL_CONTRACTION] + radius * q / length
+    eps_b = prm[INITIAL_CONTRACTION] - radius * q / length
+    eps_rate = radius * rate / length
+    dx[o + 2] = chamber_pressure_rate(
+        p_a, mas_volume(eps_a, length, area_a, area_b, base),
+        mas_volume_rate(eps_a, eps_rate, length, area_a, area_b), mdot_a, n)
+    dx[o + 3] = chamber_pressure_rate(
+        p_b, mas_volume(eps_b, length, area_a, area_b, base),
+        mas_volume_rate(eps_b, -eps_rate, length, area_a, area_b), mdot_b, n)
+
+    limit = prm[JOINT_LIMIT + j]
+    return (radius * (mas_force(p_a - p_atm, eps_a, area_a, area_b)
+                      - mas_force(p_b - p_atm, eps_b, area_a, area_b))
+            - smooth_friction(rate, prm[VISCOUS + j], prm[COULOMB + j], prm[FRICTION_SCALE])
+            + end_stop_torque(q, rate, -limit, limit, prm[STOP_STIFFNESS], prm[STOP_DAMPING], prm[STOP_TRANSITION]))
+
+
+@njit(cache=True, error_model="numpy")
+def derivatives_into(x, voltages, prm, dx):
+    """Write dx/dt of the 12 states into `dx` for valve voltages held at `voltages` [V]."""
+    tau1 = _joint_rates_and_torque(0, x, voltages[0], prm, dx)
+    tau2 = _joint_rates_and_torque(1, x, voltages[1], prm, dx)
+    q1 = x[8]
+    q2 = x[9]
+    w1 = x[10]
+    w2 = x[11]
+    m11, m12, m22 = planar_two_link.mass_matrix(
+        math.cos(q2), prm[M11_CONSTANT], prm[M12_CONSTANT], prm[M22], prm[COUPLING])
+    c1, c2 = planar_two_link.coriolis_torques(math.sin(q2), w1, w2, prm[COUPLING])
+    g1, g2 = planar_two_link.gravity_torques(q1, q2, prm[GRAVITY], prm[FIRST_MOMENT_1],
+                                             prm[FIRST_MOMENT_2])
+    a1, a2 = planar_two_link.solve_mass_matrix(m11, m12, m22, tau1 - c1 - g1, tau2 - c2 - g2)
+    dx[8] = w1
+    dx[9] = w2
+    dx[10] = a1
+    dx[11] = a2
+
+
+@njit(cache=True, error_model="numpy")
+def derivatives(x, voltages, prm):
+    """dx/dt of the 12 states (new array) for valve voltages `voltages` [V]."""
+    dx = np.empty(STATE_SIZE)
+    derivatives_into(x, voltages, prm, dx)
+    return dx
+
+
+@njit(cache=True, error_model="numpy")
+def outputs(x, prm):
+    """Outputs: q1, q2 [rad], q1', q2' [rad/s], pA1, pB1, pA2, pB2 gauge [Pa]."""
+    y = np.empty(OUTPUT_SIZE)
+    p_atm = prm[ATMOSPHERE]
+    y[0] = x[8]
+    y[1] = x[9]
+    y[2] = x[10]
+    y[3] = x[11]
+    y[4] = x[2] - p_atm
+    y[5] = x[3] - p_atm
+    y[6] = x[6] - p_atm
+    y[7] = x[7] - p_atm
+    return y
+
+
+@njit(cache=True, error_model="numpy")
+def sanitize_voltages(raw):
+    """Clamp to [0, 10] V; non-finite -> 5 V. Returns (voltages, non-finite mask, clamped mask)."""
+    voltages = np.empty(2)
+    non_finite = 0
+    clamped = 0
+    for i in range(2):
+        v = raw[i]
+        if not np.isfinite(v):
+            v = CENTRE_VOLTAGE
+            non_finite |= 1 << i
+        elif v < 0.0:
+            v = 0.0
+            clamped |= 1 << i
+        elif v > MAX_VOLTAGE:
+            v = MAX_VOLTAGE
+            clamped |= 1 << i
+        voltages[i] = v
+    return voltages, non_finite, clamped
+
+
+@njit(cache=True, error_model="numpy")
+def advance(x, raw_voltages, dt, prm):
+    """Integrate `x` in place over `dt` [s] with the (sanitised) voltages held.
+
+    Classical RK4 with n = ceil(dt / integration_step) equal sub-steps.
+
+    Returns
+    -------
+    tuple
+        (outputs after the step, non-finite input mask, clamped input mask); bit i
+        of a mask refers to input i.
+    """
+    voltages, non_finite, clamped = sanitize_voltages(raw_voltages)
+    n = substep_count(dt, prm[INTEGRATION_STEP])
+    h = dt / n if n > 0 else 0.0
+    k1 = np.empty(STATE_SIZE)
+    k2 = np.empty(STATE_SIZE)
+    k3 = np.empty(STATE_SIZE)
+    k4 = np.empty(STATE_SIZE)
+    stage = np.empty(STATE_SIZE)
+    for _ in range(n):
+        derivatives_into(x, voltages, prm, k1)
+        rk4_stage(x, k1, 0.5 * h, stage)
+        derivatives_into(stage, voltages, prm, k2)
+        rk4_stage(x, k2, 0.5 * h, stage)
+        derivatives_into(stage, voltages, prm, k3)
+        rk4_stage(x, k3, h, stage)
+        derivatives_into(stage, voltages, prm, k4)
+        rk4_update(x, k1, k2, k3, k4, h)
+    return outputs(x, prm), non_finite, clamped
+
+
+@njit(cache=True, error_model="numpy")
+def stored_energy(x, prm):
+    """Kinetic + gravity + gas energy [J]; constant with closed valves and no friction."""
+    q1 = x[8]
+    q2 = x[9]
+    m11, m12, m22 = planar_two_link.mass_matrix(
+        math.cos(q2), prm[M11_CONSTANT], prm[M12_CONSTANT], prm[M22], prm[COUPLING])
+    energy = planar_two_link.kinetic_energy(m11, m12, m22, x[10], x[11])
+    energy += planar_two_link.gravity_potential(q1, q2, prm[GRAVITY], prm[FIRST_MOMENT_1],
+                                                prm[FIRST_MOMENT_2])
+    length = prm[REST_LENGTH]
+    radius = prm[PULLEY_RADIUS]
+    for j in range(2):
+        stroke = radius * x[8 + j] / length
+        for side in range(2):
+            eps = prm[INITIAL_CONTRACTION] + (stroke if side == 0 else -stroke)
+            volume = mas_volume(eps, length, prm[AREA_A], prm[AREA_B], prm[BASE_VOLUME])
+            energy += chamber_gas_energy(x[4 * j + 2 + side], volume, prm[POLYTROPIC_INDEX],
+                                         prm[ATMOSPHERE])
+    return energy
+
+
+@njit(cache=True, error_model="numpy")
+def chamber_volumes(x, prm):
+    """Volumes [m^3] of the chambers in state order (A1, B1, A2, B2)."""
+    volumes = np.empty(4)
+    length = prm[REST_LENGTH]
+    for j in range(2):
+        stroke = prm[PULLEY_RADIUS] * x[8 + j] / length
+        volumes[2 * j] = mas_volume(prm[INITIAL_CONTRACTION] + stroke, length, prm[AREA_A],
+                                    prm[AREA_B], prm[BASE_VOLUME])
+        volumes[2 * j + 1] = mas_volume(prm[INITIAL_CONTRACTION] - stroke, length, prm[AREA_A],
+                                        prm[AREA_B], prm[BASE_VOLUME])
+    return volumes
