@@ -68,6 +68,18 @@ def test_null_point_is_a_symmetric_equilibrium():
     assert abs(y[4] - y[5]) <= 1e-3 and abs(y[6] - y[7]) <= 1e-3
 
 
+@pytest.mark.parametrize("supply", [5.0e5, 0.6e5, 0.15e5])   # choked exhaust; subsonic; near-laminar
+def test_null_pressure_balances_supply_and_exhaust_edge_flows(supply):
+    from fmus.common.pneumatics import orifice_mass_flow
+
+    v = AntagonisticArm("nominal", {"supply_pressure": supply}).parameters
+    p = null_pressure(v)
+    p_supply = supply + P_ATM
+    inflow = orifice_mass_flow(1.0, p_supply, p, 0.3, 0.995)
+    assert P_ATM < p < p_supply
+    assert abs(inflow - orifice_mass_flow(1.0, p, P_ATM, 0.3, 0.995)) <= 1e-9 * inflow
+
+
 def test_prbs_keeps_pressures_between_atmosphere_and_supply_antagonistic():
     # models.md F B4 (P-cal, one valve at a time as in E.1, then both)
     arm = AntagonisticArm("calibrated")

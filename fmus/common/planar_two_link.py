@@ -36,8 +36,11 @@ def coriolis_torques(sin_q2, rate1, rate2, coupling):
 def gravity_torques(q1, q2, gravity, first_moment_1, first_moment_2):
     """Gravity torques g(q) [N m] for angles measured from hanging down [rad].
 
-    `gravity` [m/s^2] is 0 for a horizontal arm; first moments in [kg m].
+    `gravity` [m/s^2] is 0 for a horizontal arm (then no trigonometry is evaluated);
+    first moments in [kg m].
     """
+    if gravity == 0.0:
+        return 0.0, 0.0
     outer = gravity * first_moment_2 * math.sin(q1 + q2)
     return gravity * first_moment_1 * math.sin(q1) + outer, outer
 

@@ -13,7 +13,7 @@ Example
 >>> arm = AntagonisticArm("calibrated", {"payload_mass": 0.2})
 >>> y = arm.reset()
 >>> y = arm.step(0.0, 0.01, [5.3, 5.0])       # joint1_angle [rad], ... pam2b_pressure [Pa g]
->>> arm.output_names[0], round(float(y[0]), 6) > 0
+>>> arm.output_names[0], bool(y[0] > 0.0)     # U > 5 V fills PAM A: q1 rises
 ('joint1_angle', True)
 """
 from __future__ import annotations
@@ -22,7 +22,6 @@ import math
 from typing import Mapping, Sequence
 
 import numpy as np
-from scipy.optimize import brentq
 
 from fmus.common import planar_two_link
 from fmus.common.jit_cache import load_kernel
@@ -141,6 +140,13 @@ def null_pressure(parameters: Mapping[str, float]) -> float:
     p_atm = parameters["atmospheric_pressure"]
     b = parameters["critical_pressure_ratio"]
     r_lam = parameters["laminar_pressure_ratio"]
+    # Usual regime: exhaust edge choked (psi = 1) and supply edge subsonic, so with
+    # r = p/p_s the balance psi(r) = r is the quadratic (1 + (1-b)^2) r^2 - 2 b r + b^2 - (1-b)^2 = 0.
+    a = 1.0 + (1.0 - b) ** 2
+    r = (b + math.sqrt(b * b - a * (b * b - (1.0 - b) ** 2))) / a
+    if b < r < r_lam and p_atm <= b * r * p_supply:
+        return r * p_supply
+    from scipy.optimize import brentq      # other regimes only; keeps scipy off the start-up path
 
     def net_inflow(p: float) -> float:
         return orifice_mass_flow(1.0, p_supply, p, b, r_lam) - orifice_mass_flow(1.0, p, p_atm, b, r_lam)
@@ -213,6 +219,9 @@ class AntagonisticArm:
         self._vector = kernel_parameters(self._parameters)
         self._state = np.empty(_kernel.STATE_SIZE)
         self.reset()
+        # load every compiled entry point now, so that no later call pays for it
+        _kernel.advance(self._state, np.full(2, _kernel.CENTRE_VOLTAGE), 0.0, self._vector)
+        _kernel.derivatives(self._state, np.full(2, _kernel.CENTRE_VOLTAGE), self._vector)
 
     @property
     def parameters(self) -> dict[str, float]:

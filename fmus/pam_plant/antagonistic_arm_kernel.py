@@ -77,7 +77,7 @@ CENTRE_VOLTAGE = 5.0
 MAX_VOLTAGE = 10.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(error_model="numpy", inline="always")
 def _joint_rates_and_torque(j, x, voltage, prm, dx):
     """Spool, valve flows and chamber pressures of joint j; returns its PAM torque [N m]."""
     o = 4 * j

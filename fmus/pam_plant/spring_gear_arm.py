@@ -175,6 +175,9 @@ class SpringGearArm:
         self._vector = kernel_parameters(self._parameters)
         self._state = np.empty(_kernel.STATE_SIZE)
         self.reset()
+        # load every compiled entry point now, so that no later call pays for it
+        _kernel.advance(self._state, np.zeros(4), 0.0, self._vector)
+        _kernel.derivatives(self._state, np.zeros(4), self._vector)
 
     @property
     def parameters(self) -> dict[str, float]:

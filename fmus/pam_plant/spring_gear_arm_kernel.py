@@ -101,7 +101,7 @@ def valve_open_window(duty, period, opening_delay, closing_delay):
     return opening_delay, min(on_time + closing_delay, period)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(error_model="numpy", inline="always")
 def _dynamics(x, prm, coefficients):
     """Joint accelerations and the transmission data the chamber equations reuse."""
     theta1 = x[0]

@@ -1,0 +1,130 @@
+"""Real-time factor of the plant cores alone over their 20 s scenarios.
+
+Three conditions, each measured in a fresh Python process started on a fresh copy of
+the `fmus` sources (as an FMU unpacks them into a new temporary folder):
+
+* ``cold_compile``: empty kernel cache, so numba compiles (a machine's very first run);
+* ``cold_cached``: kernel cache filled by the previous run (every later FMU run);
+* ``warm``: the same process again, best of 5 repeats.
+
+A cold real-time factor counts everything from the first import of the plant module
+(numpy already loaded, as in any host) to the end of the scenario. The scenarios:
+
+* antagonistic arm: 20 s, 10 ms communication step (STR-PP rate), models.md E.1
+  PRBS of 4.5/5.5 V on both valves, P-cal;
+* spring-gear arm: 20 s, 5 ms communication step (PD+FF rate), duty cycles following
+  a slow sine on inlet and exhaust alternately, so valve edges fall at varying phases.
+
+``projected_rtf_with_3_fmus`` adds 3 x 11.6 us per communication step, the fmpy
+set + step + get cost per pythonfmu FMU quoted in design/TOOLCHAIN.md (not measured
+here), to estimate a three-FMU co-simulation.
+
+Run: ``PYTHONPATH=. python benchmarks/plant_speed.py``; prints ``name = value`` lines.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIO_SECONDS = 20.0
+FMU_CALL_SECONDS = 11.6e-6   # design/TOOLCHAIN.md: set + step + get through fmpy, per FMU
+
+
+def _antagonistic_inputs():
+    import numpy as np
+    from scipy.signal import max_len_seq
+
+    bits = max_len_seq(9, taps=[5])[0]
+    steps = int(round(SCENARIO_SECONDS / 0.01))
+    index = np.arange(steps) // 10                         # 0.1 s bit time
+    return 0.01, np.column_stack([4.5 + bits[index % bits.size], 4.5 + bits[(index + 200) % bits.size]])
+
+
+def _spring_gear_inputs():
+    import numpy as np
+
+    dt = 0.005
+    t = np.arange(int(round(SCENARIO_SECONDS / dt))) * dt
+    s1, s2 = np.sin(np.pi * t / 2), np.sin(np.pi * t / 2 + 1.0)
+    duties = np.column_stack([0.8 * np.maximum(s1, 0) + 0.05, 0.8 * np.maximum(-s1, 0),
+                              0.8 * np.maximum(s2, 0), 0.8 * np.maximum(-s2, 0) + 0.05])
+    return dt, duties
+
+
+def _child(plant: str, inputs_file: str) -> None:
+    """Run in a fresh process: time the first (cold) run, then warm repeats."""
+    import numpy as np
+
+    dt = 0.01 if plant == "antagonistic" else 0.005
+    inputs = np.load(inputs_file)
+    start = time.perf_counter()          # numpy is loaded (a host has it); the plant is not
+    if plant == "antagonistic":
+        from fmus.pam_plant.antagonistic_arm import AntagonisticArm as Plant
+    else:
+        from fmus.pam_plant.spring_gear_arm import SpringGearArm as Plant
+
+    def scenario(arm):
+        for k, u in enumerate(inputs):
+            arm.step(k * dt, dt, u)
+
+    arm = Plant()
+    scenario(arm)
+    cold = time.perf_counter() - start
+    warm = []
+    for _ in range(5):
+        arm.reset()
+        t0 = time.perf_counter()
+        scenario(arm)
+        warm.append(time.perf_counter() - t0)
+    print(json.dumps({"cold": cold, "warm": min(warm), "steps": len(inputs),
+                      "kernel": Plant.kernel.__file__}))
+
+
+def _run_fresh(plant: str, cache: Path, workdir: Path) -> dict:
+    import numpy as np
+
+    extraction = Path(tempfile.mkdtemp(dir=workdir))
+    shutil.copytree(REPO / "fmus", extraction / "fmus", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(REPO / "benchmarks", extraction / "benchmarks", ignore=shutil.ignore_patterns("__pycache__"))
+    inputs_file = extraction / "inputs.npy"
+    np.save(inputs_file, (_antagonistic_inputs if plant == "antagonistic" else _spring_gear_inputs)()[1])
+    env = {**os.environ, "PYTHONPATH": str(extraction), "PAMCOSIM_KERNEL_CACHE": str(cache)}
+    done = subprocess.run([sys.executable, str(extraction / "benchmarks" / "plant_speed.py"), "--child",
+                           plant, str(inputs_file)],
+                          env=env, cwd=extraction, capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    print(f"python = {sys.version.split()[0]}")
+    with tempfile.TemporaryDirectory() as workdir:
+        work = Path(workdir)
+        for plant in ("antagonistic", "spring_gear"):
+            cache = work / f"cache-{plant}"
+            compiling = _run_fresh(plant, cache, work)
+            cached = _run_fresh(plant, cache, work)
+            fmu_overhead = 3 * FMU_CALL_SECONDS * cached["steps"]
+            print(f"{plant}_cold_compile_rtf = {SCENARIO_SECONDS / compiling['cold']:.1f}")
+            print(f"{plant}_cold_compile_s = {compiling['cold']:.3f}")
+            print(f"{plant}_cold_cached_rtf = {SCENARIO_SECONDS / cached['cold']:.1f}")
+            print(f"{plant}_cold_cached_s = {cached['cold']:.3f}")
+            print(f"{plant}_warm_rtf = {SCENARIO_SECONDS / cached['warm']:.1f}")
+            print(f"{plant}_warm_s = {cached['warm']:.4f}")
+            print(f"{plant}_warm_us_per_comm_step = {cached['warm'] / cached['steps'] * 1e6:.2f}")
+            print(f"{plant}_projected_rtf_with_3_fmus = {SCENARIO_SECONDS / (cached['warm'] + fmu_overhead):.1f}")
+            print(f"{plant}_projected_cold_cached_rtf_with_3_fmus = "
+                  f"{SCENARIO_SECONDS / (cached['cold'] + fmu_overhead):.1f}")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 4 and sys.argv[1] == "--child":
+        _child(sys.argv[2], sys.argv[3])
+    else:
+        main()

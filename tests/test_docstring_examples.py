@@ -1,0 +1,13 @@
+"""The usage examples in the core modules' docstrings run and print what they claim."""
+import doctest
+
+import pytest
+
+from fmus.common import spring_gear_kinematics
+from fmus.pam_plant import antagonistic_arm, spring_gear_arm
+
+
+@pytest.mark.parametrize("module", [spring_gear_kinematics, antagonistic_arm, spring_gear_arm])
+def test_docstring_examples(module):
+    result = doctest.testmod(module, raise_on_error=False, verbose=False)
+    assert result.attempted > 0 and result.failed == 0
