@@ -202,3 +202,17 @@ def test_zero_step_changes_nothing():
         assert np.array_equal(arm.get_state(), before)
         with pytest.raises(ValueError, match="dt"):
             arm.step(0.0, -1e-3, u)
+
+
+@pytest.mark.parametrize("plant, inputs, rate_index", [
+    (lambda: AntagonisticArm(), [5.0, 5.0], 10),
+    (lambda: SpringGearArm(), [0.0, 0.0, 0.0, 0.0], 2),
+])
+def test_diverging_step_raises_and_keeps_the_state(plant, inputs, rate_index):
+    arm = plant()
+    state = arm.get_state()
+    state[rate_index] = 1e300            # overflows the Coriolis terms to inf
+    arm.set_state(state)
+    with pytest.raises(FloatingPointError, match="non-finite"):
+        arm.step(0.0, 0.005, inputs)
+    assert np.array_equal(arm.get_state(), state)

@@ -190,6 +190,7 @@ def test_voltages_are_clamped_to_the_valve_range():
     ({"valve_max_conductance": math.nan}, "valve_max_conductance"),
     ({"link2_mass": "heavy"}, "link2_mass"),
     ({"integration_step": 0.0}, "integration_step"),
+    ({"integration_step": 0.008}, "integration_step"),
     ({"valve3_null_leakage": 0.1}, "valve3_null_leakage"),
 ])
 def test_antagonistic_arm_refuses_bad_parameters_by_name(overrides, name):

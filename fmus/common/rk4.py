@@ -43,9 +43,19 @@ def rk4_update(x, k1, k2, k3, k4, h):
 
     Values below `SUBNORMAL_FLUSH` in magnitude are set to 0: decaying states (a
     settled spool's rate) otherwise sink into subnormal numbers, whose arithmetic
-    is an order of magnitude slower, while carrying no physics.
+    is an order of magnitude slower, while carrying no physics. A NaN is kept, so a
+    blow-up stays visible (see `all_finite`).
     """
     sixth = h / 6.0
     for i in range(k1.shape[0]):
         value = x[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
-        x[i] = value if abs(value) > SUBNORMAL_FLUSH else 0.0
+        x[i] = 0.0 if abs(value) < SUBNORMAL_FLUSH else value     # NaN stays NaN
+
+
+@register_jitable
+def all_finite(x):
+    """True if every entry of `x` is finite."""
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            return False
+    return True

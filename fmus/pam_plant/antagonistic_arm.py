@@ -7,6 +7,12 @@ through tubing; the two MAS-10 muscles act on a pulley. The links form a planar
 states; the ODE is integrated with fixed-step RK4 sub-steps inside each
 communication step, input held (models.md B.5), by a compiled numba kernel.
 
+Addition to models.md B: compliant end stops at +-63 deg (``joint*_limit``), where one
+muscle reaches its rest length. Without them a near-integrating P-nom arm driven by a
++-0.5 V PRBS sweeps past +-110 deg within seconds, where a chamber volume of the
+MAS-10 law goes to zero. The stop law is C1-smooth (`fmus.common.friction.
+end_stop_torque`), so RK4 needs no events; inside the range it is exactly zero.
+
 Example
 -------
 >>> from fmus.pam_plant.antagonistic_arm import AntagonisticArm
@@ -113,6 +119,10 @@ def resolve(parameter_set: str = "calibrated",
     v = resolve_parameters(PARAMETERS, PARAMETER_SETS[parameter_set], overrides)
     if v["laminar_pressure_ratio"] <= v["critical_pressure_ratio"]:
         raise ValueError("parameter 'laminar_pressure_ratio' must exceed 'critical_pressure_ratio'")
+    # RK4 is stable for |lambda h| up to about 2.6 in the direction of the spool poles
+    if v["integration_step"] * v["spool_natural_frequency"] > 2.5:
+        raise ValueError("parameter 'integration_step' is too long for RK4 stability: it must "
+                         "not exceed 2.5 / spool_natural_frequency")
     if v["pam_force_area_a"] <= v["pam_force_area_b"]:
         raise ValueError("parameter 'pam_force_area_b' must be below 'pam_force_area_a' "
                          "(the muscle would push at zero contraction)")
@@ -262,13 +272,22 @@ class AntagonisticArm:
         """Advance from time `t` by `dt` [s] with `inputs` [V] held; returns the outputs.
 
         The plant is autonomous, so `t` only documents the call; `dt` must be >= 0.
+
+        Raises
+        ------
+        FloatingPointError
+            If the integration diverged (state left as before the call).
         """
         if not dt >= 0.0 or dt == math.inf:
             raise ValueError(f"step size dt must be finite and >= 0, got {dt!r}")
         u = np.asarray(inputs, dtype=np.float64)
         if u.shape != (2,):
             raise ValueError(f"expected 2 inputs {self.input_names}, got shape {u.shape}")
-        y, non_finite, clamped = _kernel.advance(self._state, u, dt, self._vector)
+        y, non_finite, clamped, ok = _kernel.advance(self._state, u, dt, self._vector)
+        if not ok:
+            raise FloatingPointError(
+                f"antagonistic arm: the state became non-finite integrating from t = {t} s over {dt} s; "
+                f"the state before the step is kept")
         if non_finite or clamped or self.last_non_finite_inputs or self.last_clamped_inputs:
             self._record_input_faults(non_finite, clamped)
         return y

@@ -22,7 +22,7 @@ from fmus.common.friction import end_stop_torque, smooth_friction
 from fmus.common.pam import mas_force, mas_volume, mas_volume_rate
 from fmus.common.pneumatics import (chamber_gas_energy, chamber_pressure_rate,
                                     orifice_mass_flow, series_conductance)
-from fmus.common.rk4 import rk4_stage, rk4_update, substep_count
+from fmus.common.rk4 import all_finite, rk4_stage, rk4_update, substep_count
 
 PARAMETER_LAYOUT = (
     "supply_pressure_absolute", "atmospheric_pressure", "valve_max_conductance",
@@ -211,10 +211,12 @@ def advance(x, raw_voltages, dt, prm):
     Returns
     -------
     tuple
-        (outputs after the step, non-finite input mask, clamped input mask); bit i
-        of a mask refers to input i.
+        (outputs after the step, non-finite input mask, clamped input mask, ok); bit
+        i of a mask refers to input i. ``ok`` is False if the integration produced a
+        non-finite state; `x` is then left as it was before the call.
     """
     voltages, non_finite, clamped = sanitize_voltages(raw_voltages)
+    start = x.copy()
     n = substep_count(dt, prm[INTEGRATION_STEP])
     h = dt / n if n > 0 else 0.0
     k1 = np.empty(STATE_SIZE)
@@ -231,7 +233,10 @@ def advance(x, raw_voltages, dt, prm):
         rk4_stage(x, k3, h, stage)
         derivatives_into(stage, voltages, prm, k4)
         rk4_update(x, k1, k2, k3, k4, h)
-    return outputs(x, prm), non_finite, clamped
+    if not all_finite(x):
+        x[:] = start
+        return outputs(x, prm), non_finite, clamped, False
+    return outputs(x, prm), non_finite, clamped, True
 
 
 @njit(cache=True, error_model="numpy")

@@ -56,8 +56,9 @@ PLANT_PARAMETERS = (
     Parameter("pam_tube_volume", "m3", "Vt, tubing volume per muscle", 3e-6, 0.0),
     Parameter("pam_rest_volume", "m3", "Vm0, muscle volume at zero contraction", 2e-6, 0.0, _INF, True),
     Parameter("polytropic_index", "1", "n of the chamber gas (1 isothermal .. 1.4 adiabatic)", 1.2, 1.0, 1.4),
-    *(Parameter(f"pam_coefficient_a{i + 1}", "N, N/bar", f"a{i + 1} of seed 001 eq. (1), Table 3",
-                float(TABLE3_COEFFICIENTS[i])) for i in range(8)),
+    # a2, a4, a6 form F1 [N/bar], the others F0 [N]
+    *(Parameter(f"pam_coefficient_a{i + 1}", "N/bar" if i in (1, 3, 5) else "N",
+                f"a{i + 1} of seed 001 eq. (1), Table 3", float(TABLE3_COEFFICIENTS[i])) for i in range(8)),
     Parameter("pam_viscous_friction", "N s/m", "c_pam, muscle friction along its axis", 300.0, 0.0),
     Parameter("pam_coulomb_friction", "N", "Fc_pam", 2.0, 0.0),
     Parameter("pam_friction_velocity_scale", "m/s", "v_s of the muscle tanh Coulomb law", 0.002, 0.0, _INF, True),
@@ -219,13 +220,22 @@ class SpringGearArm:
 
         The plant keeps its own PWM phase, so `t` only documents the call; `dt` must
         be >= 0.
+
+        Raises
+        ------
+        FloatingPointError
+            If the integration diverged (state left as before the call).
         """
         if not dt >= 0.0 or dt == math.inf:
             raise ValueError(f"step size dt must be finite and >= 0, got {dt!r}")
         u = np.asarray(inputs, dtype=np.float64)
         if u.shape != (4,):
             raise ValueError(f"expected 4 inputs {self.input_names}, got shape {u.shape}")
-        y, non_finite, clamped = _kernel.advance(self._state, u, dt, self._vector)
+        y, non_finite, clamped, ok = _kernel.advance(self._state, u, dt, self._vector)
+        if not ok:
+            raise FloatingPointError(
+                f"spring-gear arm: the state became non-finite integrating from t = {t} s over {dt} s; "
+                f"the state before the step is kept")
         if non_finite or clamped or self.last_non_finite_inputs or self.last_clamped_inputs:
             self._record_input_faults(non_finite, clamped)
         return y

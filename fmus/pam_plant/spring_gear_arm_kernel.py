@@ -24,7 +24,7 @@ from fmus.common.friction import end_stop_torque, smooth_friction
 from fmus.common.pam import (PASCAL_PER_BAR, dmsp_elastic_energy, dmsp_static_force,
                              dmsp_volume, dmsp_volume_rate)
 from fmus.common.pneumatics import chamber_gas_energy, chamber_pressure_rate, orifice_mass_flow
-from fmus.common.rk4 import rk4_stage, rk4_update, substep_count
+from fmus.common.rk4 import all_finite, rk4_stage, rk4_update, substep_count
 
 PLANT_LAYOUT = (
     "supply_pressure_absolute", "atmospheric_pressure", "inlet_conductance", "exhaust_conductance",
@@ -230,10 +230,12 @@ def advance(x, raw_duties, dt, prm):
     Returns
     -------
     tuple
-        (outputs after the step, non-finite input mask, clamped input mask); bit i
-        of a mask refers to input i.
+        (outputs after the step, non-finite input mask, clamped input mask, ok); bit
+        i of a mask refers to input i. ``ok`` is False if the integration produced a
+        non-finite state; `x` is then left as it was before the call.
     """
     duties, non_finite, clamped = sanitize_duties(raw_duties)
+    start = x.copy()
     coefficients = prm[PAM_COEFFICIENTS:PAM_COEFFICIENTS + 8]
     period = prm[PWM_PERIOD]
     t_open = prm[OPENING_DELAY]
@@ -285,7 +287,10 @@ def advance(x, raw_duties, dt, prm):
             break
         x[PHASE] = next_event
         remaining -= segment
-    return outputs(x, prm), non_finite, clamped
+    if not all_finite(x):
+        x[:] = start
+        return outputs(x, prm), non_finite, clamped, False
+    return outputs(x, prm), non_finite, clamped, True
 
 
 @njit(cache=True, error_model="numpy")
