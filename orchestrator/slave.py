@@ -32,6 +32,8 @@ class Signal:
         One line on what the signal is.
     start : float
         Start value [unit].
+    display_factor : float
+        Display value = display_factor * value (1 if no display unit).
     """
 
     name: str
@@ -39,6 +41,7 @@ class Signal:
     display_unit: str = ""
     description: str = ""
     start: float = 0.0
+    display_factor: float = 1.0
 
     @property
     def shown_unit(self) -> str:

@@ -1,0 +1,48 @@
+"""Every FMU pam-cosim builds: model name -> wrapper script and the core packages it bundles.
+
+Adding an FMU = one entry here. Each FMU bundles `fmus/__init__.py`, `fmus/fmu_base.py`,
+`fmus/common/` and the listed packages, so it runs from its own resources folder.
+Wrapper script names must be unique (all pythonfmu FMUs share one interpreter).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+FMUS_DIR = Path(__file__).resolve().parent
+
+
+@dataclass(frozen=True)
+class FmuSource:
+    """How to build one FMU.
+
+    Attributes
+    ----------
+    model_name : str
+        FMI model name and file stem, e.g. ``PamLinkModel``.
+    script : str
+        Wrapper script, relative to the `fmus` package.
+    packages : tuple of str
+        Sub-packages of `fmus` bundled besides `common`.
+    """
+
+    model_name: str
+    script: str
+    packages: tuple = field(default_factory=tuple)
+
+    @property
+    def script_path(self) -> Path:
+        return FMUS_DIR / self.script
+
+
+CATALOG = (
+    FmuSource("PamLinkModel", "pam_plant/pam_link_model_fmu.py", ("pam_plant",)),
+)
+
+
+def by_name(model_name: str) -> FmuSource:
+    for source in CATALOG:
+        if source.model_name == model_name:
+            return source
+    known = ", ".join(s.model_name for s in CATALOG)
+    raise KeyError(f"unknown FMU {model_name!r} (known: {known})")

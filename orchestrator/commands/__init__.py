@@ -1,0 +1,1 @@
+"""One module per `pamcosim` verb; each adds its own subparser."""

@@ -1,0 +1,27 @@
+"""`pamcosim build`: write every FMU into build/fmus/."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from orchestrator.paths import fmu_dir
+
+
+def add_parser(sub):
+    p = sub.add_parser("build", help="build every FMU into build/fmus/ (or --out)")
+    p.add_argument("names", nargs="*", help="FMU model names (default: all)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: build/fmus)")
+    p.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    from orchestrator.cli import CliError
+    from orchestrator.fmu_build import build_all
+
+    out = args.out or fmu_dir()
+    try:
+        paths = build_all(out, args.names or None)
+    except KeyError as error:
+        raise CliError(error.args[0]) from None
+    for path in paths:
+        print(path)
+    return 0

@@ -1,0 +1,120 @@
+"""`pamcosim run [SCENARIO]`: run a scenario, write results.csv, summary.json and plots."""
+from __future__ import annotations
+
+import sys
+import tomllib
+from pathlib import Path
+
+from orchestrator.paths import fmu_dir
+
+#: the scenario `pamcosim run` and `make run` use when none is named
+DEFAULT_SCENARIO = "link-prbs"
+
+
+def add_parser(sub):
+    p = sub.add_parser("run", help="run a scenario (default: %s)" % DEFAULT_SCENARIO)
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name or .toml file")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/SCENARIO)")
+    p.add_argument("--stop-time", type=float, default=None, help="override the stop time [s]")
+    p.add_argument("--set", dest="assignments", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
+                   help="override a parameter (repeatable); VALUE is a TOML value (1, 0.5, true, \"text\")")
+    p.add_argument("--params", type=Path, action="append", default=[], metavar="FILE",
+                   help="TOML file of [INSTANCE] tables of parameters (e.g. from `pamcosim identify --emit`)")
+    p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.set_defaults(handler=run)
+
+
+def parse_value(text: str):
+    """A --set value: TOML syntax (numbers, true/false, quoted strings), else the bare text."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(system, assignments, param_files) -> None:
+    from orchestrator.cli import CliError
+    from orchestrator.system import ScenarioError
+
+    try:
+        for file in param_files:
+            if not file.is_file():
+                raise CliError(f"--params: file not found: {file}")
+            try:
+                tables = tomllib.loads(file.read_text())
+            except tomllib.TOMLDecodeError as error:
+                raise CliError(f"--params {file}: malformed TOML: {error}") from None
+            for instance, table in tables.items():
+                if not isinstance(table, dict):
+                    raise CliError(f"--params {file}: {instance!r} must be a table [INSTANCE]")
+                for name, value in table.items():
+                    system.set_parameter(f"{instance}.{name}", value)
+        for assignment in assignments:
+            target, sep, text = assignment.partition("=")
+            if not sep or "." not in target:
+                raise CliError(f"--set {assignment!r}: expected INSTANCE.PARAM=VALUE")
+            system.set_parameter(target.strip(), parse_value(text.strip()))
+    except ScenarioError as error:
+        raise CliError(str(error)) from None
+
+
+class ProgressBar:
+    """A one-line progress bar on stderr (shown by the master only for runs longer than 1 s)."""
+
+    def __init__(self, stream=sys.stderr, width=30):
+        self.stream, self.width, self.shown = stream, width, False
+
+    def __call__(self, t, stop):
+        done = min(1.0, t / stop) if stop > 0 else 1.0
+        filled = int(done * self.width)
+        self.stream.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {t:7.2f}/{stop:.2f} s")
+        self.stream.flush()
+        self.shown = True
+
+    def close(self):
+        if self.shown:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def print_summary(summary: dict, out_dir: Path) -> None:
+    print(f"scenario: {summary['scenario']}  status: {summary['status']}")
+    print(f"simulated {summary['end_time_s']:.3f} s in {summary['wall_time_s']:.3f} s wall "
+          f"(real-time factor {summary['real_time_factor']:.1f})" if isinstance(summary['real_time_factor'], float)
+          else f"simulated {summary['end_time_s']:.3f} s")
+    for group in ("tracking", "pressure_tracking"):
+        for name, entry in summary.get(group, {}).items():
+            if name == "note":
+                continue
+            numbers = ", ".join(f"{k} = {v:.4g}" for k, v in entry.items() if isinstance(v, float))
+            print(f"  {group}.{name}: {numbers}")
+    print(f"results: {out_dir / 'results.csv'}, {out_dir / 'summary.json'}")
+
+
+def run(args) -> int:
+    from orchestrator.cli import CliError
+    from orchestrator.runner import run_system
+    from orchestrator.slave import SlaveError
+    from orchestrator.system import ScenarioError, load_scenario
+
+    try:
+        system = load_scenario(args.scenario)
+    except ScenarioError as error:
+        raise CliError(str(error)) from None
+    apply_overrides(system, args.assignments, args.params)
+    if args.stop_time is not None and not args.stop_time > 0:
+        raise CliError(f"--stop-time must be > 0 s, got {args.stop_time}")
+    out_dir = args.out or Path("runs") / system.name
+    bar = ProgressBar()
+    try:
+        result = run_system(system, out_dir, args.fmu_dir or fmu_dir(), stop_time=args.stop_time,
+                            progress=bar, plot=not args.no_plots)
+    except (ScenarioError, SlaveError) as error:
+        raise CliError(str(error)) from None
+    finally:
+        bar.close()
+    print_summary(result.summary, out_dir)
+    for figure in result.figures:
+        print(f"plot: {figure}")
+    return 0 if result.completed else 1

@@ -1,0 +1,17 @@
+"""`pamcosim scenarios`: list the scenarios, one line each."""
+from __future__ import annotations
+
+
+def add_parser(sub):
+    p = sub.add_parser("scenarios", help="list the scenarios")
+    p.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    from orchestrator.system import scenario_description, scenario_names
+
+    names = scenario_names()
+    width = max(len(n) for n in names)
+    for name in names:
+        print(f"{name:<{width}}  {scenario_description(name)}")
+    return 0

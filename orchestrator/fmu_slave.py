@@ -1,0 +1,247 @@
+"""`FmuSlave`: an FMI 2.0 co-simulation FMU loaded by fmpy, behind the `Slave` interface.
+
+The friendly fmpy layer (`FMU2Slave`) is used for the life cycle; the per-step hot path
+calls the raw ctypes functions with value-reference and value arrays allocated once,
+which numpy views share, so a step allocates nothing.
+"""
+from __future__ import annotations
+
+import ctypes
+import shutil
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+from orchestrator.archive import check_archive
+from orchestrator.slave import Signal, Slave, SlaveError
+
+#: one extraction per FMU file, shared by its instances: path -> [folder, users]
+_EXTRACTED: dict = {}
+
+
+def _acquire_extraction(path: Path) -> str:
+    key = str(path.resolve())
+    if key not in _EXTRACTED:
+        _EXTRACTED[key] = [extract(key), 0]
+    _EXTRACTED[key][1] += 1
+    return _EXTRACTED[key][0]
+
+
+def _release_extraction(path: Path) -> None:
+    key = str(path.resolve())
+    entry = _EXTRACTED.get(key)
+    if entry is None:
+        return
+    entry[1] -= 1
+    if entry[1] <= 0:
+        del _EXTRACTED[key]
+        shutil.rmtree(entry[0], ignore_errors=True)
+
+
+_STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+
+
+def signal_of(model_description, variable) -> Signal:
+    """`Signal` description of an fmpy `ScalarVariable` (Real), display factor from its
+    unit's ``<DisplayUnit>``."""
+    start = float(variable.start) if variable.start not in (None, "") else 0.0
+    unit, display, factor = variable.unit or "1", variable.displayUnit or "", 1.0
+    if display and display != unit:
+        for definition in model_description.unitDefinitions:
+            if definition.name == unit:
+                for candidate in definition.displayUnits:
+                    if candidate.name == display:
+                        factor = float(candidate.factor)
+                        if candidate.offset:
+                            raise SlaveError(f"{variable.name}: display unit {display} has an offset")
+    return Signal(variable.name, unit, display if factor != 1.0 or display != unit else "",
+                  variable.description or "", start, factor)
+
+
+class FmuSlave(Slave):
+    """One instance of an FMU.
+
+    Parameters
+    ----------
+    name : str
+        Instance name in the system (also the FMI instance name).
+    path : str or Path
+        The .fmu file.
+    step_size : float
+        Communication step of this instance [s].
+    inputs, outputs : sequence of str, optional
+        Real variables exchanged with the master, in vector order (default: every Real
+        input, every Real output).
+    """
+
+    def __init__(self, name: str, path, step_size: float, inputs: Sequence[str] | None = None,
+                 outputs: Sequence[str] | None = None):
+        self.name = name
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise SlaveError(f"{name}: FMU not found: {self.path} (run `pamcosim build`)")
+        if not step_size > 0:
+            raise SlaveError(f"{name}: communication step must be > 0 s, got {step_size!r}")
+        self.step_size = float(step_size)
+        check_archive(self.path)
+        self.model_description = read_model_description(str(self.path))
+        self.variables = {v.name: v for v in self.model_description.modelVariables}
+        reals = [v for v in self.model_description.modelVariables if v.type == "Real"]
+        in_names = list(inputs) if inputs is not None else [v.name for v in reals if v.causality == "input"]
+        out_names = list(outputs) if outputs is not None else [v.name for v in reals if v.causality == "output"]
+        self.inputs = tuple(signal_of(self.model_description, self._variable(n, "input")) for n in in_names)
+        self.outputs = tuple(signal_of(self.model_description, self._variable(n, ("output", "local")))
+                             for n in out_names)
+        self.messages: list[tuple[str, str]] = []
+        self._fmu = None
+        self._unzip_dir = None
+
+    def _variable(self, name: str, causality):
+        if name not in self.variables:
+            raise SlaveError(f"{self.name}: no variable {name!r} in {self.path.name}")
+        variable = self.variables[name]
+        allowed = (causality,) if isinstance(causality, str) else causality
+        if variable.type != "Real":
+            raise SlaveError(f"{self.name}.{name} is {variable.type}, only Real signals can be connected")
+        if variable.causality not in allowed:
+            raise SlaveError(f"{self.name}.{name} has causality {variable.causality}, expected {'/'.join(allowed)}")
+        return variable
+
+    def parameter_names(self) -> list[str]:
+        return [v.name for v in self.model_description.modelVariables if v.causality == "parameter"]
+
+    # ------------------------------------------------------------------ life cycle
+    def _on_log(self, env, instance, status, category, message):
+        text = message.decode("utf-8", "replace") if message else ""
+        self.messages.append((_STATUS.get(status, str(status)), text))
+
+    def last_error(self) -> str:
+        for status, text in reversed(self.messages):
+            if status in ("error", "fatal", "discard"):
+                return text
+        return ""
+
+    def setup(self, start_time: float, parameters: Mapping[str, object]) -> None:
+        self._unzip_dir = _acquire_extraction(self.path)
+        md = self.model_description
+        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip_dir,
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.name)
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+        self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self._callbacks.freeMemory = defaultCallbacks.freeMemory
+        self._fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self._fmu.setupExperiment(startTime=start_time)
+        try:
+            for name, value in parameters.items():
+                self.set_parameter(name, value)
+            self._fmu.enterInitializationMode()
+            for signal in self.inputs:
+                self._fmu.setReal([self.variables[signal.name].valueReference], [signal.start])
+            self._fmu.exitInitializationMode()
+        except SlaveError:
+            raise
+        except Exception as error:
+            raise SlaveError(f"{self.name}: initialisation failed: {self.last_error() or error}") from None
+        errors = [t for s, t in self.messages if s in ("error", "fatal")]
+        if errors:
+            raise SlaveError(f"{self.name}: {errors[-1]}")
+        self._prepare_hot_path()
+
+    def set_parameter(self, name: str, value) -> None:
+        """Set a parameter (or input start value) by name, with its type checked."""
+        variable = self.variables.get(name)
+        if variable is None or variable.causality not in ("parameter", "input"):
+            known = ", ".join(sorted(self.parameter_names()))
+            raise SlaveError(f"{self.name}: unknown parameter {name!r} (parameters: {known})")
+        vr = [variable.valueReference]
+        try:
+            if variable.type == "Real":
+                self._fmu.setReal(vr, [float(value)])
+            elif variable.type in ("Integer", "Enumeration"):
+                if isinstance(value, bool) or int(value) != float(value):
+                    raise ValueError
+                self._fmu.setInteger(vr, [int(value)])
+            elif variable.type == "Boolean":
+                if not isinstance(value, (bool, int)) or value not in (0, 1, True, False):
+                    raise ValueError
+                self._fmu.setBoolean(vr, [bool(value)])
+            else:
+                self._fmu.setString(vr, [str(value)])
+        except (TypeError, ValueError):
+            raise SlaveError(f"{self.name}.{name}: value {value!r} is not a valid {variable.type}") from None
+
+    def _prepare_hot_path(self) -> None:
+        n_in, n_out = len(self.inputs), len(self.outputs)
+        self._in_vr = (ctypes.c_uint * max(n_in, 1))(*[self.variables[s.name].valueReference for s in self.inputs])
+        self._out_vr = (ctypes.c_uint * max(n_out, 1))(*[self.variables[s.name].valueReference for s in self.outputs])
+        self._in_buf = (ctypes.c_double * max(n_in, 1))()
+        self._out_buf = (ctypes.c_double * max(n_out, 1))()
+        #: numpy views sharing the ctypes buffers (the master writes/reads them directly)
+        self.input_values = np.ctypeslib.as_array(self._in_buf)[:n_in]
+        self.output_values = np.ctypeslib.as_array(self._out_buf)[:n_out]
+        functions = self._fmu._functions
+        self._set_real = functions["fmi2SetReal"]
+        self._get_real = functions["fmi2GetReal"]
+        self._do_step = functions["fmi2DoStep"]
+        self._component = self._fmu.component
+        self._n_in, self._n_out = n_in, n_out
+        self.fetch_outputs()
+
+    # ------------------------------------------------------------------ hot path
+    def push_inputs(self) -> None:
+        """Send `input_values` to the FMU (raw fmi2SetReal)."""
+        if self._n_in:
+            status = self._set_real(self._component, self._in_vr, self._n_in, self._in_buf)
+            if status > 1:
+                raise SlaveError(f"{self.name}: fmi2SetReal returned {_STATUS.get(status)}: {self.last_error()}")
+
+    def fetch_outputs(self) -> None:
+        """Read the FMU's outputs into `output_values` (raw fmi2GetReal)."""
+        if self._n_out:
+            status = self._get_real(self._component, self._out_vr, self._n_out, self._out_buf)
+            if status > 1:
+                raise SlaveError(f"{self.name}: fmi2GetReal returned {_STATUS.get(status)}: {self.last_error()}")
+
+    def step_raw(self, current_time: float, step_size: float) -> None:
+        status = self._do_step(self._component, current_time, step_size, 1)
+        if status > 1:
+            message = self.last_error() or "no message logged"
+            raise SlaveError(f"{self.name}: doStep at t = {current_time:.6g} s returned "
+                             f"{_STATUS.get(status, status)}: {message}")
+
+    # ------------------------------------------------------------------ Slave interface
+    def set_inputs(self, values: Sequence[float]) -> None:
+        self.input_values[:] = values
+        self.push_inputs()
+
+    def do_step(self, current_time: float, step_size: float) -> None:
+        self.step_raw(current_time, step_size)
+
+    def get_outputs(self) -> Sequence[float]:
+        self.fetch_outputs()
+        return self.output_values
+
+    def get_state(self):
+        return self._fmu.getFMUstate()
+
+    def set_state(self, state) -> None:
+        self._fmu.setFMUstate(state)
+
+    def terminate(self) -> None:
+        if self._fmu is not None:
+            fmu, self._fmu = self._fmu, None
+            try:
+                fmu.terminate()
+            except Exception:
+                pass
+            try:
+                fmu.freeInstance()
+            except Exception:
+                pass
+        if self._unzip_dir is not None:
+            _release_extraction(self.path)
+            self._unzip_dir = None

@@ -1,0 +1,240 @@
+"""The co-simulation master: fixed-step, multi-rate, Gauss-Seidel or Jacobi.
+
+Time grid: the macro step h is the greatest common step of all slaves; a slave with
+step n·h is stepped at every n-th macro step (at start times that are multiples of its
+step) and its outputs are held in between. Reference sources are evaluated on the grid.
+
+Per macro step from t to t + h:
+
+- **Gauss-Seidel** (default): the due slaves are stepped one after the other in the
+  system's order; each reads the newest outputs, so a slave after another in a loop sees
+  that slave's output at t + h (no extra delay).
+- **Jacobi**: every due slave reads the outputs as they were at t, then all step. In a
+  feedback loop this adds one macro step of delay on the connections that Gauss-Seidel
+  feeds forward (the test of the link model under a P controller checks this exactly).
+
+Order for Gauss-Seidel: topological order of the connection graph; in a feedback loop,
+the scenario's ``order`` (or, without one, the order in which components are declared)
+decides. Controllers should come before the plants they drive: a controller stepping
+over [t, t + h] reads y(t) and its command is applied by the plant over the same step.
+
+The hot loop allocates nothing: outputs live in one preallocated vector, each slave's
+inputs are gathered with ``np.take(..., out=)`` straight into the FMU's ctypes buffer.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable, Mapping, Optional
+
+import numpy as np
+
+from orchestrator.fmu_slave import FmuSlave
+from orchestrator.recorder import Recorder
+from orchestrator.slave import Signal, Slave, SlaveError
+from orchestrator.system import ScenarioError, System
+
+
+def common_step(steps) -> float:
+    """Largest h such that every step is an integer multiple of h (within 1e-9 relative)."""
+    h = min(steps)
+    for divisor in range(1, 1001):
+        candidate = h / divisor
+        if all(abs(s / candidate - round(s / candidate)) < 1e-9 * (s / candidate) + 1e-12 for s in steps):
+            return candidate
+    raise ScenarioError(f"communication steps {sorted(set(steps))} have no common macro step")
+
+
+def gauss_seidel_order(system: System) -> list[str]:
+    """Topological order of the components; cycles broken by `system.order` / declaration order."""
+    names = list(system.components)
+    priority = {n: i for i, n in enumerate(system.order + [n for n in names if n not in system.order])}
+    edges = {n: set() for n in names}
+    for src, dst in system.connections:
+        s_owner, s_sig = system.signal_owner(src)
+        d_owner, _ = system.signal_owner(dst)
+        if s_sig is not None and s_owner != d_owner:
+            edges[s_owner].add(d_owner)
+    indegree = {n: 0 for n in names}
+    for n in names:
+        for m in edges[n]:
+            indegree[m] += 1
+    remaining, order = set(names), []
+    while remaining:
+        ready = [n for n in remaining if indegree[n] == 0]
+        pick = min(ready or remaining, key=priority.__getitem__)
+        order.append(pick)
+        remaining.discard(pick)
+        for m in edges[pick]:
+            indegree[m] -= 1
+    return order
+
+
+@dataclass
+class _Port:
+    """A slave wired into the master: where its inputs come from, where its outputs go."""
+
+    slave: Slave
+    every: int                 # stepped every `every` macro steps
+    input_index: np.ndarray    # indices into the master's value vector
+    output_start: int
+    output_stop: int
+
+
+class Master:
+    """Run a `System` whose slaves are given (FMUs, HIL rigs) on a fixed time grid.
+
+    Parameters
+    ----------
+    system : System
+    slaves : mapping of component name -> Slave (already `setup`)
+    recorded : list of str
+        Signal references ("inst.signal" or source name) to record, in column order.
+    pacer : object with ``wait_next()`` and ``summary()``, optional
+        Real-time pacing (one call per macro step).
+    progress : callable(t, stop_time), optional
+    """
+
+    def __init__(self, system: System, slaves: Mapping[str, Slave], recorded: list[str],
+                 pacer=None, progress: Optional[Callable[[float, float], None]] = None):
+        self.system = system
+        self.slaves = dict(slaves)
+        self.pacer = pacer
+        self.progress = progress
+        steps = [s.step_size for s in self.slaves.values()]
+        self.macro_step = common_step(steps)
+        # value vector: [sources..., outputs of each slave..., start values of unconnected inputs...]
+        self.sources = list(system.sources.values())
+        index: dict[str, int] = {name: i for i, name in enumerate(system.sources)}
+        signals: dict[str, Signal] = {s.name: s.signal for s in self.sources}
+        position = len(self.sources)
+        spans = {}
+        for name, slave in self.slaves.items():
+            spans[name] = (position, position + len(slave.outputs))
+            for signal in slave.outputs:
+                index[f"{name}.{signal.name}"] = position
+                signals[f"{name}.{signal.name}"] = signal
+                position += 1
+        feeds = dict((dst, src) for src, dst in system.connections)
+        constants = []
+        self.ports: list[_Port] = []
+        order = gauss_seidel_order(system)
+        for name in order:
+            slave = self.slaves[name]
+            declared = {s.name: s for s in slave.inputs}
+            for dst, src in feeds.items():
+                owner, sig = system.signal_owner(dst)
+                if owner == name and sig not in declared:
+                    raise ScenarioError(f"{system.name}: {dst} is not an input of {name} "
+                                        f"(inputs: {', '.join(declared)})")
+            gather = []
+            for signal in slave.inputs:
+                ref = f"{name}.{signal.name}"
+                if ref in feeds:
+                    src = feeds[ref]
+                    if src not in index:
+                        raise ScenarioError(f"{system.name}: {src} (connected to {ref}) is not an output")
+                    if signals[src].unit != signal.unit:
+                        raise ScenarioError(f"{system.name}: unit mismatch {src} [{signals[src].unit}] -> "
+                                            f"{ref} [{signal.unit}]")
+                    gather.append(index[src])
+                else:
+                    gather.append(len(constants))  # resolved below
+                    constants.append((len(self.ports), len(gather) - 1, signal.start))
+            every = int(round(slave.step_size / self.macro_step))
+            self.ports.append(_Port(slave, every, np.array(gather, dtype=np.intp), *spans[name]))
+        self.values = np.zeros(position + len(constants))
+        for k, (port_i, slot, start) in enumerate(constants):
+            self.ports[port_i].input_index[slot] = position + k
+            self.values[position + k] = start
+        self._previous = np.empty_like(self.values)
+        missing = [r for r in recorded if r not in index]
+        if missing:
+            raise ScenarioError(f"{system.name}: cannot record {', '.join(missing)}: not an output")
+        self.recorded_signals = [Signal(r, signals[r].unit, signals[r].display_unit, signals[r].description,
+                                        0.0, signals[r].display_factor) for r in recorded]
+        self.record_index = np.array([index[r] for r in recorded], dtype=np.intp)
+
+    def run(self, stop_time: float, recorder: Recorder, start_time: float = 0.0) -> dict:
+        """Step from `start_time` to `stop_time` [s], recording every macro step.
+
+        Returns a dict with ``status`` ("completed", "interrupted at t = ...", or
+        "error at t = ...: message"), ``end_time_s`` and ``wall_time_s``. Never raises for
+        a slave error or Ctrl-C: the caller writes the summary either way.
+        """
+        h = self.macro_step
+        n_steps = int(round((stop_time - start_time) / h))
+        grid = start_time + h * np.arange(n_steps + 1)
+        source_values = np.column_stack([s.evaluate(grid) for s in self.sources]) if self.sources \
+            else np.empty((n_steps + 1, 0))
+        n_sources = len(self.sources)
+        values, previous = self.values, self._previous
+        jacobi = self.system.mode == "jacobi"
+        ports = self.ports
+        fast = [isinstance(p.slave, FmuSlave) for p in ports]
+        for port in ports:
+            values[port.output_start:port.output_stop] = port.slave.get_outputs()
+        values[:n_sources] = source_values[0]
+        row_index = self.record_index
+        status, t = "completed", start_time
+        wall_start = time.perf_counter()
+        next_progress = wall_start + 1.0
+        try:
+            row = recorder.row
+            row[0] = t
+            np.take(values, row_index, out=row[1:])
+            recorder.commit()
+            for k in range(n_steps):
+                t = grid[k]
+                if jacobi:
+                    np.copyto(previous, values)
+                    inputs_from = previous
+                else:
+                    inputs_from = values
+                for port, is_fmu in zip(ports, fast):
+                    if k % port.every:
+                        continue
+                    slave = port.slave
+                    step = port.every * h
+                    if is_fmu:
+                        np.take(inputs_from, port.input_index, out=slave.input_values)
+                        slave.push_inputs()
+                        slave.step_raw(t, step)
+                        slave.fetch_outputs()
+                        if not jacobi:
+                            values[port.output_start:port.output_stop] = slave.output_values
+                    else:
+                        slave.set_inputs(inputs_from[port.input_index])
+                        slave.do_step(t, step)
+                        if not jacobi:
+                            values[port.output_start:port.output_stop] = slave.get_outputs()
+                if jacobi:
+                    for port, is_fmu in zip(ports, fast):
+                        if k % port.every == 0:
+                            values[port.output_start:port.output_stop] = (
+                                port.slave.output_values if is_fmu else port.slave.get_outputs())
+                t = grid[k + 1]
+                values[:n_sources] = source_values[k + 1]
+                row = recorder.row
+                row[0] = t
+                np.take(values, row_index, out=row[1:])
+                recorder.commit()
+                if self.pacer is not None:
+                    self.pacer.wait_next()
+                if self.progress is not None and k % 64 == 0:
+                    now = time.perf_counter()
+                    if now >= next_progress:
+                        self.progress(t, stop_time)
+                        next_progress = now + 0.2
+        except KeyboardInterrupt:
+            status = f"interrupted at t = {t:.6g} s"
+        except (SlaveError, ScenarioError, OSError, ValueError) as error:
+            status = f"error at t = {t:.6g} s: {error}"
+        finally:
+            recorder.flush()
+        wall = time.perf_counter() - wall_start
+        if self.progress is not None and wall > 1.0:
+            self.progress(t, stop_time)
+        return {"status": status, "end_time_s": float(t), "wall_time_s": wall,
+                "real_time_factor": (t - start_time) / wall if wall > 0 else math.inf}

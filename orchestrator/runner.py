@@ -1,0 +1,233 @@
+"""Run a scenario end to end: slaves, master, recorder, ``summary.json``, plots.
+
+Every run writes one folder: ``results.csv``, ``summary.json`` and ``*.png``. The summary
+is written however the run ends (completed, slave error, Ctrl-C).
+"""
+from __future__ import annotations
+
+import json
+import math
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Mapping, Optional
+
+import numpy as np
+
+from orchestrator import metrics, plots
+from orchestrator.fmu_slave import FmuSlave
+from orchestrator.master import Master
+from orchestrator.recorder import Recorder
+from orchestrator.slave import Signal, Slave, SlaveError
+from orchestrator.system import ScenarioError, System
+
+
+@dataclass
+class RunResult:
+    """A finished (or stopped) run.
+
+    Attributes
+    ----------
+    time : ndarray
+        Recorded times [s].
+    signals : dict of str -> ndarray
+        Every recorded signal in SI units, by reference ("inst.signal" or source name).
+    units : dict of str -> Signal
+    summary : dict
+        The content of ``summary.json``.
+    out_dir : Path
+    """
+
+    time: np.ndarray
+    signals: dict
+    units: dict
+    summary: dict
+    out_dir: Path
+    figures: list = field(default_factory=list)
+
+    @property
+    def completed(self) -> bool:
+        return self.summary["status"] == "completed"
+
+
+def versions() -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
+    found = {"python": platform.python_version()}
+    for package in ("pam-cosim", "fmpy", "pythonfmu", "numpy", "scipy", "control", "numba", "pyserial"):
+        try:
+            found[package] = version(package)
+        except PackageNotFoundError:
+            found[package] = None
+    return found
+
+
+def recorded_references(system: System) -> list[str]:
+    """Every connected signal, every tracked/plotted signal, every `record` entry, once each."""
+    refs: list[str] = []
+
+    def add(ref):
+        if ref not in refs:
+            refs.append(ref)
+
+    for name in system.sources:
+        add(name)
+    for src, _ in system.connections:
+        add(src)
+    for tracked in system.tracking:
+        for ref in (tracked.reference, tracked.measured, *tracked.control):
+            add(ref)
+    for plot in system.plots:
+        for ref in plot.get("signals", []):
+            add(ref)
+    for name, component in system.components.items():
+        for signal in component.record:
+            add(f"{name}.{signal}")
+    return refs
+
+
+def make_fmu_slaves(system: System, fmu_dir: Path, replace: Mapping[str, Slave]) -> dict:
+    """One `FmuSlave` per component not in `replace`, with the inputs/outputs the run needs."""
+    needed_out: dict[str, list] = {n: [] for n in system.components}
+    needed_in: dict[str, list] = {n: [] for n in system.components}
+    for ref in recorded_references(system):
+        owner, signal = system.signal_owner(ref)
+        if signal is not None and signal not in needed_out[owner]:
+            needed_out[owner].append(signal)
+    for _, dst in system.connections:
+        owner, signal = system.signal_owner(dst)
+        needed_in[owner].append(signal)
+    slaves = {}
+    for name, component in system.components.items():
+        if name in replace:
+            slaves[name] = replace[name]
+            continue
+        path = Path(fmu_dir) / f"{component.fmu}.fmu"
+        if not path.is_file():
+            raise SlaveError(f"FMU not found: {path} (run `pamcosim build`)")
+        slaves[name] = FmuSlave(name, path, component.step, needed_in[name], needed_out[name])
+    return slaves
+
+
+def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optional[float] = None,
+               replace: Optional[Mapping[str, Slave]] = None, pacer=None,
+               progress: Optional[Callable[[float, float], None]] = None, plot: bool = True) -> RunResult:
+    """Set up every slave, run, and write ``results.csv``, ``summary.json`` and the plots.
+
+    Errors in the scenario or in slave set-up raise (`ScenarioError`, `SlaveError`) before
+    anything runs; errors while running end the run with a status in the summary.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stop = system.stop_time if stop_time is None else float(stop_time)
+    if not stop > 0:
+        raise ScenarioError(f"stop time must be > 0 s, got {stop}")
+    slaves = make_fmu_slaves(system, fmu_dir, replace or {})
+    started = []
+    try:
+        for name, slave in slaves.items():
+            slave.setup(0.0, system.components[name].parameters)
+            started.append(slave)
+        master = Master(system, slaves, recorded_references(system), pacer=pacer, progress=progress)
+        recorder = Recorder(out_dir / "results.csv", master.recorded_signals)
+        try:
+            outcome = master.run(stop, recorder)
+        finally:
+            recorder.close()
+    finally:
+        for slave in slaves.values():
+            try:
+                slave.terminate()
+            except Exception:
+                pass
+    data = recorder.data()
+    refs = [s.name for s in master.recorded_signals]
+    signals = {ref: data[:, i + 1] for i, ref in enumerate(refs)}
+    units = {s.name: s for s in master.recorded_signals}
+    summary = {
+        "scenario": system.name,
+        "description": system.description,
+        "status": outcome["status"],
+        "stop_time_s": stop,
+        "end_time_s": outcome["end_time_s"],
+        "wall_time_s": outcome["wall_time_s"],
+        "real_time_factor": outcome["real_time_factor"],
+        "mode": system.mode,
+        "macro_step_s": master.macro_step,
+        "samples": int(data.shape[0]),
+        "versions": versions(),
+        "parameters": {n: c.parameters for n, c in system.components.items()},
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    summary.update(tracking_metrics(system, data[:, 0], signals, units))
+    if pacer is not None:
+        summary["real_time"] = pacer.summary()
+    for slave in slaves.values():
+        statistics = getattr(slave, "statistics", None)
+        if callable(statistics):
+            summary.setdefault("hil", {})[slave.name] = statistics()
+    (out_dir / "summary.json").write_text(json.dumps(_finite(summary), indent=2) + "\n")
+    result = RunResult(data[:, 0], signals, units, summary, out_dir)
+    if plot and data.shape[0] > 1:
+        result.figures = write_plots(system, result)
+    return result
+
+
+def tracking_metrics(system: System, time_s: np.ndarray, signals: dict, units: dict) -> dict:
+    """``tracking`` / ``pressure_tracking`` sections: rmse, max |e|, overshoot per tracked signal.
+
+    Keys carry the display unit (``rmse_deg``, ``rmse_bar``); metrics use the samples with
+    t >= `after` of the tracked entry (stated in ``window_s``).
+    """
+    sections: dict = {}
+    for tracked in system.tracking:
+        measured = units[tracked.measured]
+        factor = measured.display_factor
+        unit = measured.shown_unit.replace("/", "_per_")
+        mask = time_s >= tracked.after - 1e-12
+        r = signals[tracked.reference][mask] * factor
+        y = signals[tracked.measured][mask] * factor
+        entry = {
+            f"rmse_{unit}": metrics.rmse(r, y),
+            f"max_abs_error_{unit}": metrics.max_abs_error(r, y),
+            "overshoot_pct": metrics.overshoot_pct(r, y),
+            "window_s": [float(tracked.after), float(time_s[-1]) if time_s.size else None],
+            "reference": tracked.reference,
+            "measured": tracked.measured,
+        }
+        sections.setdefault(tracked.group, {})[tracked.name] = entry
+    for group in sections:
+        sections[group]["note"] = "metrics over window_s of each entry (samples with t >= window start)"
+    return sections
+
+
+def write_plots(system: System, result: RunResult) -> list[Path]:
+    figures = []
+    t = result.time
+    for tracked in system.tracking:
+        ref, meas = result.units[tracked.reference], result.units[tracked.measured]
+        controls = [(result.units[c], plots.display(result.units[c], result.signals[c])) for c in tracked.control]
+        figures.append(plots.tracking_figure(
+            result.out_dir / f"{tracked.group}_{tracked.name}.png", f"{system.name}: {tracked.name}", t,
+            (ref, plots.display(ref, result.signals[tracked.reference])),
+            (meas, plots.display(meas, result.signals[tracked.measured])), controls))
+    for spec in system.plots:
+        series = [(result.units[r], plots.display(result.units[r], result.signals[r])) for r in spec["signals"]]
+        figures.append(plots.signals_figure(result.out_dir / spec.get("file", "signals.png"),
+                                            spec.get("title", system.name), t, series))
+    if not figures:
+        series = [(result.units[r], plots.display(result.units[r], result.signals[r])) for r in result.signals]
+        figures.append(plots.signals_figure(result.out_dir / "signals.png", system.name, t, series))
+    return figures
+
+
+def _finite(value):
+    """JSON has no inf/NaN: write them as strings."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value

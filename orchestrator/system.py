@@ -1,0 +1,220 @@
+"""Systems: FMU instances, reference sources and the connections between them, by name.
+
+A scenario is a TOML file (``orchestrator/scenarios/<name>.toml``), declarative data::
+
+    description = "one line"
+    stop_time = 20.0            # [s]
+    mode = "gauss-seidel"       # or "jacobi"
+    order = ["controller", "plant"]   # optional Gauss-Seidel order
+
+    [components.plant]          # an FMU instance
+    fmu = "PamLinkModel"        # build/fmus/PamLinkModel.fmu
+    step = 0.01                 # communication step [s]
+    parameters = { link = 2 }
+    record = ["extra_output"]   # outputs recorded although not connected
+
+    [sources.reference]         # a reference signal (see orchestrator.sources)
+    kind = "trapezoid"
+    unit = "deg"
+    ...
+
+    connections = [ ["reference", "controller.reference_angle"],
+                    ["plant.joint_angle", "controller.measured_angle"] ]
+
+    [tracking.link1]            # metrics in summary.json (and the tracking plot)
+    reference = "reference"
+    measured = "plant.joint_angle"
+    control = ["controller.valve_voltage"]
+    after = 2.0                 # metrics window starts here [s]
+
+    [[plots]]                   # extra figures
+    file = "estimates.png"
+    title = "..."
+    signals = ["controller.a1_estimate", ...]
+
+`load_scenario` checks everything that can be checked without FMUs; `System.build`
+checks the signal names against each FMU's model description.
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from orchestrator.sources import Source, SourceError, make_source
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+
+class ScenarioError(ValueError):
+    """A scenario or system definition is invalid; the message says what and where."""
+
+
+@dataclass
+class Component:
+    name: str
+    fmu: str
+    step: float
+    parameters: dict = field(default_factory=dict)
+    record: list = field(default_factory=list)
+
+
+@dataclass
+class Tracked:
+    name: str
+    reference: str
+    measured: str
+    control: list = field(default_factory=list)
+    after: float = 0.0
+    group: str = "tracking"
+
+
+@dataclass
+class System:
+    name: str
+    description: str
+    stop_time: float
+    mode: str
+    components: dict
+    sources: dict
+    connections: list  # (from "inst.signal" or "source", to "inst.signal")
+    order: list
+    tracking: list
+    plots: list
+    path: Path | None = None
+
+    def signal_owner(self, ref: str) -> tuple[str, str | None]:
+        """Split "inst.signal" (component) or "source" into (owner, signal or None)."""
+        if ref in self.sources:
+            return ref, None
+        owner, _, signal = ref.partition(".")
+        if owner not in self.components or not signal:
+            known = ", ".join(sorted(self.components) + sorted(self.sources))
+            raise ScenarioError(f"{self.name}: unknown signal {ref!r} (components and sources: {known})")
+        return owner, signal
+
+    def set_parameter(self, assignment: str, value: Any) -> None:
+        """Apply an ``INSTANCE.PARAM`` override (checked against the FMU at build time)."""
+        instance, _, parameter = assignment.partition(".")
+        if instance not in self.components or not parameter:
+            raise ScenarioError(f"--set {assignment}: unknown instance {instance!r} "
+                                f"(instances: {', '.join(sorted(self.components))})")
+        self.components[instance].parameters[parameter] = value
+
+
+def _require(table: Mapping, key: str, where: str, kind):
+    if key not in table:
+        raise ScenarioError(f"{where}: missing {key!r}")
+    value = table[key]
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kind):
+        raise ScenarioError(f"{where}: {key} must be {kind.__name__}, got {value!r}")
+    return value
+
+
+def parse_system(data: Mapping, name: str, path: Path | None = None) -> System:
+    """Turn the parsed TOML of a scenario into a checked `System`."""
+    where = f"scenario {name}"
+    stop_time = _require(data, "stop_time", where, float)
+    if stop_time <= 0:
+        raise ScenarioError(f"{where}: stop_time must be > 0 s, got {stop_time}")
+    mode = data.get("mode", "gauss-seidel")
+    if mode not in ("gauss-seidel", "jacobi"):
+        raise ScenarioError(f"{where}: mode must be 'gauss-seidel' or 'jacobi', got {mode!r}")
+    components = {}
+    for cname, table in data.get("components", {}).items():
+        cwhere = f"{where}: component {cname}"
+        step = _require(table, "step", cwhere, float)
+        if step <= 0:
+            raise ScenarioError(f"{cwhere}: step must be > 0 s, got {step}")
+        components[cname] = Component(cname, _require(table, "fmu", cwhere, str), step,
+                                      dict(table.get("parameters", {})), list(table.get("record", [])))
+    if not components:
+        raise ScenarioError(f"{where}: no components")
+    sources = {}
+    base_dir = path.parent if path else None
+    for sname, table in data.get("sources", {}).items():
+        if sname in components:
+            raise ScenarioError(f"{where}: source {sname!r} has the name of a component")
+        try:
+            sources[sname] = make_source(sname, table, base_dir)
+        except SourceError as error:
+            raise ScenarioError(f"{where}: {error}") from None
+    connections = []
+    for item in data.get("connections", []):
+        if not (isinstance(item, list) and len(item) == 2 and all(isinstance(x, str) for x in item)):
+            raise ScenarioError(f"{where}: a connection must be [\"from\", \"to\"], got {item!r}")
+        connections.append((item[0], item[1]))
+    order = list(data.get("order", []))
+    tracking = []
+    for group in ("tracking", "pressure_tracking"):
+        for tname, table in data.get(group, {}).items():
+            twhere = f"{where}: {group}.{tname}"
+            tracking.append(Tracked(tname, _require(table, "reference", twhere, str),
+                                    _require(table, "measured", twhere, str), list(table.get("control", [])),
+                                    float(table.get("after", 0.0)), group))
+    system = System(name, str(data.get("description", "")), stop_time, mode, components, sources,
+                    connections, order, tracking, list(data.get("plots", [])), path)
+    _check_references(system)
+    return system
+
+
+def _check_references(system: System) -> None:
+    targets = set()
+    for src, dst in system.connections:
+        system.signal_owner(src)
+        owner, signal = system.signal_owner(dst)
+        if signal is None:
+            raise ScenarioError(f"{system.name}: connection target {dst!r} is a source; targets must be inputs")
+        if dst in targets:
+            raise ScenarioError(f"{system.name}: input {dst!r} is connected twice")
+        targets.add(dst)
+    for name in system.order:
+        if name not in system.components:
+            raise ScenarioError(f"{system.name}: order names unknown component {name!r}")
+    for tracked in system.tracking:
+        for ref in [tracked.reference, tracked.measured, *tracked.control]:
+            system.signal_owner(ref)
+    for plot in system.plots:
+        for ref in plot.get("signals", []):
+            system.signal_owner(ref)
+
+
+def scenario_names() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def scenario_path(name_or_path: str) -> Path:
+    """Path of a scenario given by name (``link-prbs``) or by a .toml file path."""
+    candidate = Path(name_or_path)
+    if candidate.suffix == ".toml":
+        if not candidate.is_file():
+            raise ScenarioError(f"scenario file not found: {candidate}")
+        return candidate
+    path = SCENARIO_DIR / f"{name_or_path}.toml"
+    if not path.is_file():
+        raise ScenarioError(f"unknown scenario {name_or_path!r} (known: {', '.join(scenario_names())}; "
+                            "see `pamcosim scenarios`)")
+    return path
+
+
+def load_scenario(name_or_path: str) -> System:
+    path = scenario_path(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(f"{path}: malformed TOML: {error}") from None
+    return parse_system(data, path.stem, path)
+
+
+def scenario_description(name: str) -> str:
+    try:
+        return tomllib.loads(scenario_path(name).read_text()).get("description", "")
+    except (tomllib.TOMLDecodeError, ScenarioError):
+        return "(unreadable scenario file)"
+
+
+__all__ = ["Component", "ScenarioError", "Source", "System", "Tracked", "load_scenario", "parse_system",
+           "scenario_names", "scenario_path"]
