@@ -32,7 +32,8 @@ class FmuSource:
 
     @property
     def script_path(self) -> Path:
-        return FMUS_DIR / self.script
+        """The script (relative paths are relative to the `fmus` package)."""
+        return FMUS_DIR / self.script  # an absolute `script` stays absolute
 
 
 CATALOG = (

@@ -33,7 +33,7 @@ def build_fmu(source: FmuSource, dest_dir: Path) -> Path:
     from pythonfmu.builder import FmuBuilder
 
     dest_dir.mkdir(parents=True, exist_ok=True)
-    doc = FMUS_DIR / Path(source.script).parent / "documentation" / source.model_name
+    doc = source.script_path.parent / "documentation" / source.model_name
     with tempfile.TemporaryDirectory(prefix="pamcosim_build_") as tmp:
         package = stage_package(source, Path(tmp))
         path = FmuBuilder.build_FMU(
@@ -49,12 +49,13 @@ def check_unique_scripts(sources: Sequence[FmuSource]) -> None:
         raise ValueError(f"wrapper script names must be unique across FMUs: {', '.join(duplicates)}")
 
 
-def build_all(dest_dir: Path, names: Optional[Iterable[str]] = None) -> list[Path]:
-    """Build every catalog FMU (or those in `names`) into `dest_dir`."""
-    check_unique_scripts(CATALOG)
+def build_all(dest_dir: Path, names: Optional[Iterable[str]] = None,
+              catalog: Sequence[FmuSource] = CATALOG) -> list[Path]:
+    """Build every FMU of `catalog` (or those in `names`) into `dest_dir`."""
+    check_unique_scripts(catalog)
     wanted = set(names) if names else None
     if wanted:
-        unknown = wanted - {s.model_name for s in CATALOG}
+        unknown = wanted - {s.model_name for s in catalog}
         if unknown:
             raise KeyError(f"unknown FMU(s): {', '.join(sorted(unknown))}")
-    return [build_fmu(s, dest_dir) for s in CATALOG if wanted is None or s.model_name in wanted]
+    return [build_fmu(s, dest_dir) for s in catalog if wanted is None or s.model_name in wanted]

@@ -24,6 +24,8 @@ inputs are gathered with ``np.take(..., out=)`` straight into the FMU's ctypes b
 from __future__ import annotations
 
 import math
+import signal
+import threading
 import time
 from dataclasses import dataclass
 from typing import Callable, Mapping, Optional
@@ -178,6 +180,12 @@ class Master:
         values[:n_sources] = source_values[0]
         row_index = self.record_index
         status, t = "completed", start_time
+        # Ctrl-C must not land inside an FMU call (a Python FMU would turn it into fmi2Fatal):
+        # the handler only asks the loop to stop at the next macro step.
+        stop_requested = []
+        previous_handler = None
+        if threading.current_thread() is threading.main_thread():
+            previous_handler = signal.signal(signal.SIGINT, lambda *_: stop_requested.append(True))
         wall_start = time.perf_counter()
         next_progress = wall_start + 1.0
         try:
@@ -187,6 +195,8 @@ class Master:
             recorder.commit()
             for k in range(n_steps):
                 t = grid[k]
+                if stop_requested:
+                    raise KeyboardInterrupt
                 if jacobi:
                     np.copyto(previous, values)
                     inputs_from = previous
@@ -233,6 +243,8 @@ class Master:
             status = f"error at t = {t:.6g} s: {error}"
         finally:
             recorder.flush()
+            if previous_handler is not None:
+                signal.signal(signal.SIGINT, previous_handler)
         wall = time.perf_counter() - wall_start
         if self.progress is not None and wall > 1.0:
             self.progress(t, stop_time)

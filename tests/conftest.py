@@ -1,0 +1,20 @@
+"""Shared fixtures: every FMU is built once per test session into a temporary folder."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from fmus.catalog import CATALOG, FmuSource
+from orchestrator.fmu_build import build_all
+
+TESTS = Path(__file__).resolve().parent
+TEST_FMUS = (FmuSource("PControllerTest", str(TESTS / "fmus" / "p_controller_test_fmu.py")),)
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory) -> Path:
+    """A folder with every catalog FMU and the test FMUs, freshly built."""
+    out = tmp_path_factory.mktemp("fmus")
+    build_all(out, catalog=tuple(CATALOG) + TEST_FMUS)
+    return out

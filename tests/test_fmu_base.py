@@ -1,0 +1,99 @@
+"""The shared FMU base class fixes what pythonfmu 0.7 leaves out."""
+from __future__ import annotations
+
+import zipfile
+import xml.etree.ElementTree as ET
+
+import pytest
+from fmpy.validation import validate_fmu
+
+from fmus.catalog import FmuSource
+from orchestrator.fmu_build import build_all, check_unique_scripts
+from orchestrator.fmu_slave import FmuSlave
+from orchestrator.slave import SlaveError
+
+
+def model_description(path):
+    with zipfile.ZipFile(path) as archive:
+        return ET.fromstring(archive.read("modelDescription.xml"))
+
+
+def all_fmus(fmu_dir):
+    return sorted(fmu_dir.glob("*.fmu"))
+
+
+def test_every_fmu_passes_fmpy_validation(fmu_dir):
+    fmus = all_fmus(fmu_dir)
+    assert fmus
+    for path in fmus:
+        assert validate_fmu(str(path)) == [], path.name
+
+
+def test_every_real_has_a_defined_unit_and_display_units_are_declared(fmu_dir):
+    for path in all_fmus(fmu_dir):
+        root = model_description(path)
+        units = {u.get("name"): {d.get("name") for d in u.findall("DisplayUnit")}
+                 for u in root.find("UnitDefinitions")}
+        for var in root.find("ModelVariables"):
+            real = var.find("Real")
+            if real is None:
+                continue
+            assert real.get("unit") in units, (path.name, var.get("name"))
+            if real.get("displayUnit"):
+                assert real.get("displayUnit") in units[real.get("unit")]
+            if real.get("unit") == "rad":
+                assert real.get("displayUnit") == "deg"
+            if real.get("unit") == "Pa":
+                assert real.get("displayUnit") == "bar"
+        rad = [u for u in root.find("UnitDefinitions") if u.get("name") == "rad"]
+        if rad:
+            deg = rad[0].find("DisplayUnit")
+            assert float(deg.get("factor")) == pytest.approx(57.29577951308232, rel=1e-15)
+
+
+def test_integer_boolean_string_have_explicit_variability(fmu_dir):
+    for path in all_fmus(fmu_dir):
+        for var in model_description(path).find("ModelVariables"):
+            if var.find("Real") is None:
+                assert var.get("variability") in ("constant", "fixed", "tunable", "discrete"), var.get("name")
+
+
+def test_initial_unknowns_list_every_output(fmu_dir):
+    for path in all_fmus(fmu_dir):
+        root = model_description(path)
+        variables = list(root.find("ModelVariables"))
+        outputs = {str(i + 1) for i, v in enumerate(variables) if v.get("causality") == "output"}
+        structure = root.find("ModelStructure")
+        initial = {u.get("index") for u in structure.find("InitialUnknowns")}
+        assert initial == outputs
+        assert {u.get("index") for u in structure.find("Outputs")} == outputs
+
+
+def test_no_external_tool_and_state_capabilities(fmu_dir):
+    for path in all_fmus(fmu_dir):
+        cs = model_description(path).find("CoSimulation")
+        assert cs.get("needsExecutionTool") == "false"
+        assert cs.get("canGetAndSetFMUstate") == "true"
+        assert cs.get("canSerializeFMUstate") == "true"
+
+
+def test_python_exception_becomes_a_logged_error_not_fatal(fmu_dir):
+    slave = FmuSlave("ctrl", fmu_dir / "PControllerTest.fmu", 0.01)
+    slave.setup(0.0, {"fail_time": 0.02})
+    try:
+        slave.do_step(0.0, 0.01)
+        slave.do_step(0.01, 0.01)
+        with pytest.raises(SlaveError, match=r"returned discard: .*injected failure at t = 0.02"):
+            slave.do_step(0.02, 0.01)
+        assert ("error", next(t for s, t in slave.messages if "injected failure" in t)) in slave.messages
+        assert not any(status == "fatal" for status, _ in slave.messages)
+    finally:
+        slave.terminate()
+
+
+def test_wrapper_scripts_with_the_same_name_are_refused(tmp_path):
+    same = (FmuSource("A", str(tmp_path / "a" / "model_fmu.py")), FmuSource("B", str(tmp_path / "b" / "model_fmu.py")))
+    with pytest.raises(ValueError, match="must be unique.*model_fmu"):
+        check_unique_scripts(same)
+    with pytest.raises(ValueError, match="must be unique"):
+        build_all(tmp_path / "out", catalog=same)
