@@ -192,26 +192,37 @@ class FmuSlave(Slave):
         self.fetch_outputs()
 
     # ------------------------------------------------------------------ hot path
+    def raw_calls(self) -> tuple:
+        """What the master's hot loop needs to call the FMU without Python wrappers:
+        (component, fmi2SetReal, input vrs, n inputs, input buffer, fmi2DoStep,
+        fmi2GetReal, output vrs, n outputs, output buffer)."""
+        return (self._component, self._set_real, self._in_vr, self._n_in, self._in_buf, self._do_step,
+                self._get_real, self._out_vr, self._n_out, self._out_buf)
+
+    def raise_status(self, function: str, status: int, current_time: float | None = None) -> None:
+        """Raise the `SlaveError` for a failed raw call (status > fmi2Warning)."""
+        message = self.last_error() or "no message logged"
+        when = f" at t = {current_time:.6g} s" if current_time is not None else ""
+        raise SlaveError(f"{self.name}: {function}{when} returned {_STATUS.get(status, status)}: {message}")
+
     def push_inputs(self) -> None:
         """Send `input_values` to the FMU (raw fmi2SetReal)."""
         if self._n_in:
             status = self._set_real(self._component, self._in_vr, self._n_in, self._in_buf)
             if status > 1:
-                raise SlaveError(f"{self.name}: fmi2SetReal returned {_STATUS.get(status)}: {self.last_error()}")
+                self.raise_status("fmi2SetReal", status)
 
     def fetch_outputs(self) -> None:
         """Read the FMU's outputs into `output_values` (raw fmi2GetReal)."""
         if self._n_out:
             status = self._get_real(self._component, self._out_vr, self._n_out, self._out_buf)
             if status > 1:
-                raise SlaveError(f"{self.name}: fmi2GetReal returned {_STATUS.get(status)}: {self.last_error()}")
+                self.raise_status("fmi2GetReal", status)
 
     def step_raw(self, current_time: float, step_size: float) -> None:
         status = self._do_step(self._component, current_time, step_size, 1)
         if status > 1:
-            message = self.last_error() or "no message logged"
-            raise SlaveError(f"{self.name}: doStep at t = {current_time:.6g} s returned "
-                             f"{_STATUS.get(status, status)}: {message}")
+            self.raise_status("doStep", status, current_time)
 
     # ------------------------------------------------------------------ Slave interface
     def set_inputs(self, values: Sequence[float]) -> None:

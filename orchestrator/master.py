@@ -173,10 +173,15 @@ class Master:
         n_sources = len(self.sources)
         values, previous = self.values, self._previous
         jacobi = self.system.mode == "jacobi"
-        ports = self.ports
-        fast = [isinstance(p.slave, FmuSlave) for p in ports]
-        for port in ports:
-            values[port.output_start:port.output_stop] = port.slave.get_outputs()
+        # per slave, everything the loop touches, bound once (no attribute lookups per step)
+        plan = []
+        for port in self.ports:
+            slave = port.slave
+            fast = isinstance(slave, FmuSlave)
+            plan.append((port.every, port.every * h, port.input_index, port.output_start, port.output_stop, slave,
+                         slave.input_values if fast else None, slave.output_values if fast else None,
+                         slave.raw_calls() if fast else None))
+            values[port.output_start:port.output_stop] = slave.get_outputs()
         values[:n_sources] = source_values[0]
         row_index = self.record_index
         status, t = "completed", start_time
@@ -188,11 +193,12 @@ class Master:
             previous_handler = signal.signal(signal.SIGINT, lambda *_: stop_requested.append(True))
         wall_start = time.perf_counter()
         next_progress = wall_start + 1.0
+        pacer, progress = self.pacer, self.progress
+        block_time, row_values, block_rows = recorder.block_time, recorder.row_values, len(recorder.row_values)
+        block_time[0] = t
+        values.take(row_index, out=row_values[0])
+        fill = 1
         try:
-            row = recorder.row
-            row[0] = t
-            np.take(values, row_index, out=row[1:])
-            recorder.commit()
             for k in range(n_steps):
                 t = grid[k]
                 if stop_requested:
@@ -202,47 +208,50 @@ class Master:
                     inputs_from = previous
                 else:
                     inputs_from = values
-                for port, is_fmu in zip(ports, fast):
-                    if k % port.every:
+                for every, step, index, start, stop, slave, in_view, out_view, raw in plan:
+                    if k % every:
                         continue
-                    slave = port.slave
-                    step = port.every * h
-                    if is_fmu:
-                        np.take(inputs_from, port.input_index, out=slave.input_values)
-                        slave.push_inputs()
-                        slave.step_raw(t, step)
-                        slave.fetch_outputs()
+                    if raw is not None:
+                        comp, set_real, in_vr, n_in, in_buf, do_step, get_real, out_vr, n_out, out_buf = raw
+                        inputs_from.take(index, out=in_view)
+                        if n_in and (status_code := set_real(comp, in_vr, n_in, in_buf)) > 1:
+                            slave.raise_status("fmi2SetReal", status_code, t)
+                        if (status_code := do_step(comp, t, step, 1)) > 1:
+                            slave.raise_status("doStep", status_code, t)
+                        if n_out and (status_code := get_real(comp, out_vr, n_out, out_buf)) > 1:
+                            slave.raise_status("fmi2GetReal", status_code, t)
                         if not jacobi:
-                            values[port.output_start:port.output_stop] = slave.output_values
+                            values[start:stop] = out_view
                     else:
-                        slave.set_inputs(inputs_from[port.input_index])
+                        slave.set_inputs(inputs_from[index])
                         slave.do_step(t, step)
                         if not jacobi:
-                            values[port.output_start:port.output_stop] = slave.get_outputs()
+                            values[start:stop] = slave.get_outputs()
                 if jacobi:
-                    for port, is_fmu in zip(ports, fast):
-                        if k % port.every == 0:
-                            values[port.output_start:port.output_stop] = (
-                                port.slave.output_values if is_fmu else port.slave.get_outputs())
+                    for every, step, index, start, stop, slave, in_view, out_view, raw in plan:
+                        if k % every == 0:
+                            values[start:stop] = out_view if raw is not None else slave.get_outputs()
                 t = grid[k + 1]
                 values[:n_sources] = source_values[k + 1]
-                row = recorder.row
-                row[0] = t
-                np.take(values, row_index, out=row[1:])
-                recorder.commit()
-                if self.pacer is not None:
-                    self.pacer.wait_next()
-                if self.progress is not None and k % 64 == 0:
+                if fill == block_rows:
+                    recorder.write_block(fill)
+                    fill = 0
+                block_time[fill] = t
+                values.take(row_index, out=row_values[fill])
+                fill += 1
+                if pacer is not None:
+                    pacer.wait_next()
+                if progress is not None and k % 64 == 0:
                     now = time.perf_counter()
                     if now >= next_progress:
-                        self.progress(t, stop_time)
+                        progress(t, stop_time)
                         next_progress = now + 0.2
         except KeyboardInterrupt:
             status = f"interrupted at t = {t:.6g} s"
         except (SlaveError, ScenarioError, OSError, ValueError) as error:
             status = f"error at t = {t:.6g} s: {error}"
         finally:
-            recorder.flush()
+            recorder.write_block(fill)
             if previous_handler is not None:
                 signal.signal(signal.SIGINT, previous_handler)
         wall = time.perf_counter() - wall_start

@@ -1,7 +1,7 @@
 """Recorder: streams every recorded sample to ``results.csv`` while the run goes on.
 
-Rows are gathered in a preallocated block and written (and flushed) every `block_rows`
-rows, and at `close`, so a run that stops at time t (an error, Ctrl-C) keeps every
+Rows are gathered in a preallocated block (filled in place by the master) and written and
+flushed every `block_rows` rows and when the run ends, so a run that stops at time t (an error, Ctrl-C) keeps every
 sample up to t. Values are written in display units (deg, bar), named in the header as
 ``name [unit]``; the in-memory copy keeps SI values for the metrics.
 """
@@ -22,41 +22,31 @@ class Recorder:
         self.path = Path(path)
         self.signals = list(signals)
         self._factors = np.array([1.0] + [s.display_factor for s in self.signals])
-        self._block = np.empty((block_rows, len(self.signals) + 1))
-        self._fill = 0
+        #: rows [time, values...] in SI units, filled in place by the master
+        self.block = np.empty((block_rows, len(self.signals) + 1))
+        self.block_time = self.block[:, 0]
+        self.row_values = [self.block[i, 1:] for i in range(block_rows)]
         self._blocks: list[np.ndarray] = []
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "w", newline="")
         header = ["time [s]"] + [f"{s.name} [{s.shown_unit}]" for s in self.signals]
         self._file.write(",".join(header) + "\n")
+        self._row_format = ",".join(["%.17g"] * (len(self.signals) + 1)) + "\n"
         self._file.flush()
 
-    @property
-    def row(self) -> np.ndarray:
-        """The next row to fill in place: [time, values...] in SI units."""
-        return self._block[self._fill]
-
-    def commit(self) -> None:
-        """Keep the row filled through `row`."""
-        self._fill += 1
-        if self._fill == len(self._block):
-            self.flush()
-
-    def flush(self) -> None:
-        if self._fill:
-            rows = self._block[:self._fill].copy()
-            self._blocks.append(rows)
-            np.savetxt(self._file, rows * self._factors, delimiter=",", fmt="%.17g")
+    def write_block(self, rows: int) -> None:
+        """Keep the first `rows` rows of `block` (filled by the caller), write and flush them."""
+        if rows:
+            kept = self.block[:rows].copy()
+            self._blocks.append(kept)
+            scaled = kept * self._factors
+            self._file.write((self._row_format * rows) % tuple(scaled.ravel().tolist()))
             self._file.flush()
-            self._fill = 0
 
     def close(self) -> None:
         if not self._file.closed:
-            self.flush()
             self._file.close()
 
     def data(self) -> np.ndarray:
-        """Everything recorded so far (SI units), shape (rows, 1 + signals)."""
-        pending = [self._block[:self._fill].copy()] if self._fill else []
-        blocks = self._blocks + pending
-        return np.vstack(blocks) if blocks else np.empty((0, len(self.signals) + 1))
+        """Everything written so far (SI units), shape (rows, 1 + signals)."""
+        return np.vstack(self._blocks) if self._blocks else np.empty((0, len(self.signals) + 1))

@@ -1,0 +1,159 @@
+"""Per-macro-step cost of our master against a hand-written raw-ctypes loop (the floor)
+and against fmpy.ssp.simulate_ssp, on the same two-FMU system: the link model under the
+small proportional test controller, 10 ms steps. All three are measured in one run.
+
+Run: .venv/bin/python benchmarks/master_overhead.py [--steps N]
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import statistics
+import sys
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fmpy import extract, read_model_description  # noqa: E402
+from fmpy.fmi2 import FMU2Slave  # noqa: E402
+
+from fmus.catalog import CATALOG, FmuSource  # noqa: E402
+from orchestrator.fmu_build import build_all  # noqa: E402
+from orchestrator.recorder import Recorder  # noqa: E402
+from orchestrator.master import Master  # noqa: E402
+from orchestrator.runner import make_fmu_slaves, recorded_references  # noqa: E402
+from orchestrator.system import parse_system  # noqa: E402
+
+STEP = 0.01
+CONTROLLER = FmuSource("PControllerTest", str(ROOT / "tests" / "fmus" / "p_controller_test_fmu.py"))
+
+SSD = """<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+  xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" version="1.0" name="loop">
+  <ssd:System name="loop">
+    <ssd:Elements>
+      <ssd:Component name="ctrl" source="resources/PControllerTest.fmu" type="application/x-fmu-sharedlibrary">
+        <ssd:Connectors>
+          <ssd:Connector name="measured_angle" kind="input"><ssc:Real/></ssd:Connector>
+          <ssd:Connector name="valve_voltage" kind="output"><ssc:Real/></ssd:Connector>
+        </ssd:Connectors>
+      </ssd:Component>
+      <ssd:Component name="plant" source="resources/PamLinkModel.fmu" type="application/x-fmu-sharedlibrary">
+        <ssd:Connectors>
+          <ssd:Connector name="valve_voltage" kind="input"><ssc:Real/></ssd:Connector>
+          <ssd:Connector name="joint_angle" kind="output"><ssc:Real/></ssd:Connector>
+        </ssd:Connectors>
+      </ssd:Component>
+    </ssd:Elements>
+    <ssd:Connections>
+      <ssd:Connection startElement="ctrl" startConnector="valve_voltage" endElement="plant" endConnector="valve_voltage"/>
+      <ssd:Connection startElement="plant" startConnector="joint_angle" endElement="ctrl" endConnector="measured_angle"/>
+    </ssd:Connections>
+  </ssd:System>
+</ssd:SystemStructureDescription>
+"""
+
+
+def system(stop, mode="jacobi"):
+    return parse_system({
+        "stop_time": stop, "mode": mode, "order": ["ctrl", "plant"],
+        "components": {"ctrl": {"fmu": "PControllerTest", "step": STEP}, "plant": {"fmu": "PamLinkModel", "step": STEP}},
+        "connections": [["ctrl.valve_voltage", "plant.valve_voltage"], ["plant.joint_angle", "ctrl.measured_angle"]],
+    }, "bench")
+
+
+def time_ours(fmu_dir, n, out_dir):
+    sys_ = system(n * STEP)
+    slaves = make_fmu_slaves(sys_, fmu_dir, {})
+    for s in slaves.values():
+        s.setup(0.0, {})
+    master = Master(sys_, slaves, recorded_references(sys_))
+    recorder = Recorder(out_dir / "results.csv", master.recorded_signals)
+    outcome = master.run(n * STEP, recorder)
+    recorder.close()
+    for s in slaves.values():
+        s.terminate()
+    assert outcome["status"] == "completed", outcome
+    return outcome["wall_time_s"] / n
+
+
+def time_floor(fmu_dir, n):
+    """Two FMUs, raw ctypes set/step/get with preallocated arrays: nothing else."""
+    fmus = []
+    for name in ("PControllerTest", "PamLinkModel"):
+        path = fmu_dir / f"{name}.fmu"
+        md = read_model_description(str(path))
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=name, instanceName=name)
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        fmus.append((fmu, vr))
+    (ctrl, cvr), (plant, pvr) = fmus
+    f = ctrl._functions
+    set_real, get_real, do_step = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
+    c_in, c_out = (ctypes.c_uint * 1)(cvr["measured_angle"]), (ctypes.c_uint * 1)(cvr["valve_voltage"])
+    p_in, p_out = (ctypes.c_uint * 1)(pvr["valve_voltage"]), (ctypes.c_uint * 1)(pvr["joint_angle"])
+    u, y = (ctypes.c_double * 1)(5.0), (ctypes.c_double * 1)(0.0)
+    cc, pc = ctrl.component, plant.component
+    start = time.perf_counter()
+    t = 0.0
+    for k in range(n):
+        t = k * STEP
+        set_real(cc, c_in, 1, y)
+        do_step(cc, t, STEP, 1)
+        set_real(pc, p_in, 1, u)
+        do_step(pc, t, STEP, 1)
+        get_real(cc, c_out, 1, u)
+        get_real(pc, p_out, 1, y)
+    elapsed = time.perf_counter() - start
+    for fmu, _ in fmus:
+        fmu.terminate()
+        fmu.freeInstance()
+    return elapsed / n
+
+
+def time_simulate_ssp(fmu_dir, n, tmp):
+    from fmpy.ssp.simulation import simulate_ssp
+
+    ssp = tmp / "loop.ssp"
+    with zipfile.ZipFile(ssp, "w") as archive:
+        archive.writestr("SystemStructure.ssd", SSD)
+        for name in ("PControllerTest", "PamLinkModel"):
+            archive.write(fmu_dir / f"{name}.fmu", f"resources/{name}.fmu")
+    start = time.perf_counter()
+    simulate_ssp(str(ssp), stop_time=n * STEP, step_size=STEP)
+    return (time.perf_counter() - start) / n  # includes set-up, amortised over the steps
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        fmu_dir = tmp / "fmus"
+        build_all(fmu_dir, catalog=tuple(CATALOG) + (CONTROLLER,))
+        ours, floor, ssp = [], [], []
+        for _ in range(args.repeats):  # interleaved, best of each
+            floor.append(time_floor(fmu_dir, args.steps))
+            ours.append(time_ours(fmu_dir, args.steps, tmp))
+            ssp.append(time_simulate_ssp(fmu_dir, args.steps // 4, tmp))
+    o, f, s = min(ours), min(floor), min(ssp)
+    print(f"macro_steps = {args.steps}")
+    print(f"floor_us_per_step = {f * 1e6:.2f}")
+    print(f"master_us_per_step = {o * 1e6:.2f}")
+    print(f"simulate_ssp_us_per_step = {s * 1e6:.2f}")
+    print(f"master_overhead_ratio_vs_floor = {o / f:.3f}")
+    print(f"simulate_ssp_ratio_vs_master = {s / o:.3f}")
+    print(f"master_us_per_step_median = {statistics.median(ours) * 1e6:.2f}")
+
+
+if __name__ == "__main__":
+    main()
