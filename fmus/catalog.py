@@ -38,6 +38,7 @@ class FmuSource:
 
 CATALOG = (
     FmuSource("PamLinkModel", "pam_plant/pam_link_model_fmu.py", ("pam_plant",)),
+    FmuSource("SignalSource", "signal_source/signal_source_fmu.py", ("signal_source",)),
 )
 
 

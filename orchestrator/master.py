@@ -2,7 +2,7 @@
 
 Time grid: the macro step h is the greatest common step of all slaves; a slave with
 step n·h is stepped at every n-th macro step (at start times that are multiples of its
-step) and its outputs are held in between. Reference sources are evaluated on the grid.
+step) and its outputs are held in between.
 
 Per macro step from t to t + h:
 
@@ -17,6 +17,9 @@ Order for Gauss-Seidel: topological order of the connection graph; in a feedback
 the scenario's ``order`` (or, without one, the order in which components are declared)
 decides. Controllers should come before the plants they drive: a controller stepping
 over [t, t + h] reads y(t) and its command is applied by the plant over the same step.
+Components without connected inputs (reference sources) are stepped last: an FMU's
+output after doStep(t, h) belongs to t + h, so stepping a source last lets its consumers
+sample the reference at their step's start time t, in both modes.
 
 The hot loop allocates nothing: outputs live in one preallocated vector, each slave's
 inputs are gathered with ``np.take(..., out=)`` straight into the FMU's ctypes buffer.
@@ -51,12 +54,14 @@ def common_step(steps) -> float:
 def gauss_seidel_order(system: System) -> list[str]:
     """Topological order of the components; cycles broken by `system.order` / declaration order."""
     names = list(system.components)
+    fed = {system.signal_owner(dst)[0] for _, dst in system.connections}
+    free = [n for n in names if n not in fed]
+    names = [n for n in names if n in fed]
     priority = {n: i for i, n in enumerate(system.order + [n for n in names if n not in system.order])}
     edges = {n: set() for n in names}
     for src, dst in system.connections:
-        s_owner, s_sig = system.signal_owner(src)
-        d_owner, _ = system.signal_owner(dst)
-        if s_sig is not None and s_owner != d_owner:
+        s_owner, d_owner = system.signal_owner(src)[0], system.signal_owner(dst)[0]
+        if s_owner in edges and s_owner != d_owner:
             edges[s_owner].add(d_owner)
     indegree = {n: 0 for n in names}
     for n in names:
@@ -70,7 +75,7 @@ def gauss_seidel_order(system: System) -> list[str]:
         remaining.discard(pick)
         for m in edges[pick]:
             indegree[m] -= 1
-    return order
+    return order + free
 
 
 @dataclass
@@ -106,11 +111,10 @@ class Master:
         self.progress = progress
         steps = [s.step_size for s in self.slaves.values()]
         self.macro_step = common_step(steps)
-        # value vector: [sources..., outputs of each slave..., start values of unconnected inputs...]
-        self.sources = list(system.sources.values())
-        index: dict[str, int] = {name: i for i, name in enumerate(system.sources)}
-        signals: dict[str, Signal] = {s.name: s.signal for s in self.sources}
-        position = len(self.sources)
+        # value vector: [outputs of each slave..., start values of unconnected inputs...]
+        index: dict[str, int] = {}
+        signals: dict[str, Signal] = {}
+        position = 0
         spans = {}
         for name, slave in self.slaves.items():
             spans[name] = (position, position + len(slave.outputs))
@@ -126,7 +130,7 @@ class Master:
             slave = self.slaves[name]
             declared = {s.name: s for s in slave.inputs}
             for dst, src in feeds.items():
-                owner, sig = system.signal_owner(dst)
+                owner, sig = dst.partition(".")[::2]
                 if owner == name and sig not in declared:
                     raise ScenarioError(f"{system.name}: {dst} is not an input of {name} "
                                         f"(inputs: {', '.join(declared)})")
@@ -168,9 +172,6 @@ class Master:
         h = self.macro_step
         n_steps = int(round((stop_time - start_time) / h))
         grid = start_time + h * np.arange(n_steps + 1)
-        source_values = np.column_stack([s.evaluate(grid) for s in self.sources]) if self.sources \
-            else np.empty((n_steps + 1, 0))
-        n_sources = len(self.sources)
         values, previous = self.values, self._previous
         jacobi = self.system.mode == "jacobi"
         # per slave, everything the loop touches, bound once (no attribute lookups per step)
@@ -182,7 +183,6 @@ class Master:
                          slave.input_values if fast else None, slave.output_values if fast else None,
                          slave.raw_calls() if fast else None))
             values[port.output_start:port.output_stop] = slave.get_outputs()
-        values[:n_sources] = source_values[0]
         row_index = self.record_index
         status, t = "completed", start_time
         # Ctrl-C must not land inside an FMU call (a Python FMU would turn it into fmi2Fatal):
@@ -232,7 +232,6 @@ class Master:
                         if k % every == 0:
                             values[start:stop] = out_view if raw is not None else slave.get_outputs()
                 t = grid[k + 1]
-                values[:n_sources] = source_values[k + 1]
                 if fill == block_rows:
                     recorder.write_block(fill)
                     fill = 0

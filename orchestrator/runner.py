@@ -71,8 +71,6 @@ def recorded_references(system: System) -> list[str]:
         if ref not in refs:
             refs.append(ref)
 
-    for name in system.sources:
-        add(name)
     for src, _ in system.connections:
         add(src)
     for tracked in system.tracking:
@@ -93,7 +91,7 @@ def make_fmu_slaves(system: System, fmu_dir: Path, replace: Mapping[str, Slave])
     needed_in: dict[str, list] = {n: [] for n in system.components}
     for ref in recorded_references(system):
         owner, signal = system.signal_owner(ref)
-        if signal is not None and signal not in needed_out[owner]:
+        if signal not in needed_out[owner]:
             needed_out[owner].append(signal)
     for _, dst in system.connections:
         owner, signal = system.signal_owner(dst)

@@ -13,9 +13,10 @@ A scenario is a TOML file (``orchestrator/scenarios/<name>.toml``), declarative 
     parameters = { link = 2 }
     record = ["extra_output"]   # outputs recorded although not connected
 
-    [sources.reference]         # a reference signal (see orchestrator.sources)
-    kind = "trapezoid"
-    unit = "deg"
+    [sources.reference]         # a reference signal: a SignalSource FMU instance
+    kind = "trapezoid"          # (settings: fmus/signal_source/waveforms.py)
+    unit = "deg"                # settings in deg; the instance's `angle` output carries rad
+    step = 0.01                 # optional, default: the smallest component step
     ...
 
     connections = [ ["reference", "controller.reference_angle"],
@@ -32,8 +33,11 @@ A scenario is a TOML file (``orchestrator/scenarios/<name>.toml``), declarative 
     title = "..."
     signals = ["controller.a1_estimate", ...]
 
-`load_scenario` checks everything that can be checked without FMUs; `System.build`
-checks the signal names against each FMU's model description.
+A source is an ordinary component (FMU ``SignalSource``), so a system is complete as an
+SSP file; ``reference`` names its output (``reference.angle`` for a ``deg`` source).
+
+`parse_system` checks everything that can be checked without FMUs; the master checks the
+signal names and units against each FMU's model description.
 """
 from __future__ import annotations
 
@@ -42,9 +46,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from orchestrator.sources import Source, SourceError, make_source
-
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+#: the FMU of reference sources, and which of its outputs carries a settings unit
+SOURCE_FMU = "SignalSource"
+SOURCE_OUTPUT = {"deg": "angle", "rad": "angle", "bar": "pressure", "Pa": "pressure", "V": "voltage", "1": "ratio"}
 
 
 class ScenarioError(ValueError):
@@ -76,21 +82,28 @@ class System:
     description: str
     stop_time: float
     mode: str
-    components: dict
-    sources: dict
-    connections: list  # (from "inst.signal" or "source", to "inst.signal")
+    components: dict   # name -> Component (sources included)
+    sources: dict      # source name -> its output signal name
+    connections: list  # (from "inst.signal", to "inst.signal")
     order: list
     tracking: list
     plots: list
     path: Path | None = None
 
-    def signal_owner(self, ref: str) -> tuple[str, str | None]:
-        """Split "inst.signal" (component) or "source" into (owner, signal or None)."""
+    def canonical(self, ref: str) -> str:
+        """"inst.signal" for a component signal or a source name."""
         if ref in self.sources:
-            return ref, None
+            return f"{ref}.{self.sources[ref]}"
+        self.signal_owner(ref)
+        return ref
+
+    def signal_owner(self, ref: str) -> tuple[str, str]:
+        """Split "inst.signal" (or a source name) into (instance, signal)."""
+        if ref in self.sources:
+            return ref, self.sources[ref]
         owner, _, signal = ref.partition(".")
         if owner not in self.components or not signal:
-            known = ", ".join(sorted(self.components) + sorted(self.sources))
+            known = ", ".join(sorted(self.components))
             raise ScenarioError(f"{self.name}: unknown signal {ref!r} (components and sources: {known})")
         return owner, signal
 
@@ -134,19 +147,29 @@ def parse_system(data: Mapping, name: str, path: Path | None = None) -> System:
     if not components:
         raise ScenarioError(f"{where}: no components")
     sources = {}
-    base_dir = path.parent if path else None
+    default_step = min(c.step for c in components.values())
     for sname, table in data.get("sources", {}).items():
+        swhere = f"{where}: source {sname}"
         if sname in components:
-            raise ScenarioError(f"{where}: source {sname!r} has the name of a component")
-        try:
-            sources[sname] = make_source(sname, table, base_dir)
-        except SourceError as error:
-            raise ScenarioError(f"{where}: {error}") from None
+            raise ScenarioError(f"{swhere}: has the name of a component")
+        settings = dict(table)
+        step = float(settings.pop("step", default_step))
+        settings.pop("description", None)
+        unit = str(settings.get("unit", "1"))
+        if unit not in SOURCE_OUTPUT:
+            raise ScenarioError(f"{swhere}: unknown unit {unit!r} (known: {', '.join(SOURCE_OUTPUT)})")
+        if "kind" not in settings:
+            raise ScenarioError(f"{swhere}: missing 'kind'")
+        if settings["kind"] == "csv" and path is not None and "file" in settings:
+            settings["file"] = str((path.parent / str(settings["file"])).resolve())
+        components[sname] = Component(sname, SOURCE_FMU, step, settings)
+        sources[sname] = SOURCE_OUTPUT[unit]
     connections = []
     for item in data.get("connections", []):
         if not (isinstance(item, list) and len(item) == 2 and all(isinstance(x, str) for x in item)):
             raise ScenarioError(f"{where}: a connection must be [\"from\", \"to\"], got {item!r}")
         connections.append((item[0], item[1]))
+    plots = [dict(p) for p in data.get("plots", [])]
     order = list(data.get("order", []))
     tracking = []
     for group in ("tracking", "pressure_tracking"):
@@ -156,17 +179,18 @@ def parse_system(data: Mapping, name: str, path: Path | None = None) -> System:
                                     _require(table, "measured", twhere, str), list(table.get("control", [])),
                                     float(table.get("after", 0.0)), group))
     system = System(name, str(data.get("description", "")), stop_time, mode, components, sources,
-                    connections, order, tracking, list(data.get("plots", [])), path)
-    _check_references(system)
+                    connections, order, tracking, plots, path)
+    _canonicalise(system)
     return system
 
 
-def _check_references(system: System) -> None:
+def _canonicalise(system: System) -> None:
+    """Check every signal reference and rewrite source names as "source.output"."""
+    c = system.canonical
+    system.connections = [(c(src), c(dst)) for src, dst in system.connections]
     targets = set()
     for src, dst in system.connections:
-        system.signal_owner(src)
-        owner, signal = system.signal_owner(dst)
-        if signal is None:
+        if dst.partition(".")[0] in system.sources:
             raise ScenarioError(f"{system.name}: connection target {dst!r} is a source; targets must be inputs")
         if dst in targets:
             raise ScenarioError(f"{system.name}: input {dst!r} is connected twice")
@@ -175,11 +199,10 @@ def _check_references(system: System) -> None:
         if name not in system.components:
             raise ScenarioError(f"{system.name}: order names unknown component {name!r}")
     for tracked in system.tracking:
-        for ref in [tracked.reference, tracked.measured, *tracked.control]:
-            system.signal_owner(ref)
+        tracked.reference, tracked.measured = c(tracked.reference), c(tracked.measured)
+        tracked.control = [c(r) for r in tracked.control]
     for plot in system.plots:
-        for ref in plot.get("signals", []):
-            system.signal_owner(ref)
+        plot["signals"] = [c(r) for r in plot.get("signals", [])]
 
 
 def scenario_names() -> list[str]:
@@ -216,5 +239,5 @@ def scenario_description(name: str) -> str:
         return "(unreadable scenario file)"
 
 
-__all__ = ["Component", "ScenarioError", "Source", "System", "Tracked", "load_scenario", "parse_system",
+__all__ = ["Component", "ScenarioError", "System", "Tracked", "load_scenario", "parse_system",
            "scenario_names", "scenario_path"]

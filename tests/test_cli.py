@@ -69,12 +69,12 @@ def test_unknown_signal_name_in_a_scenario_is_named(env_fmus, tmp_path, capsys):
     assert code == 2 and "unknown signal 'nowhere.x'" in err
 
 
-def test_unknown_source_setting_is_named(tmp_path, capsys):
+def test_unknown_source_setting_is_named(env_fmus, tmp_path, capsys):
     scenario = tmp_path / "bad.toml"
     scenario.write_text('stop_time = 1.0\n[components.plant]\nfmu = "PamLinkModel"\nstep = 0.01\n'
                         '[sources.src]\nkind = "constant"\nunit = "V"\nvalue = 5.0\nconnections = []\n')
     code, _, err = run_cli(capsys, "run", str(scenario))
-    assert code == 2 and "source src: unknown setting(s) connections" in err
+    assert code == 2 and "unknown parameter 'connections'" in err
 
 
 def test_missing_fmus_say_run_pamcosim_build(tmp_path, monkeypatch, capsys):

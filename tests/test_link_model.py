@@ -12,7 +12,7 @@ from fmpy.fmi2 import FMU2Slave
 from fmus.pam_plant.link_model import LinkModel, LinkModelParameters, link_transfer_function
 from orchestrator.fmu_slave import FmuSlave
 from orchestrator.slave import SlaveError
-from orchestrator.sources import maximum_length_sequence
+from fmus.signal_source.waveforms import maximum_length_sequence
 
 # seed 000 Table 1: a1, a2, b1, b2 per link
 TABLE1 = {1: (-1.9374, 0.9386, 1.5, -1.4873), 2: (-1.9023, 0.90625, -0.97435, 1.0156)}
@@ -32,7 +32,7 @@ def test_table1_is_zoh_of_fig9(link):
 
 
 def prbs_voltages(n, seed=1):
-    bits = maximum_length_sequence(n // 10 + 1, seed=seed)
+    bits = np.array(maximum_length_sequence(n // 10 + 1, seed=seed))
     return np.repeat(np.where(bits == 1, 5.5, 4.5), 10)[:n]
 
 

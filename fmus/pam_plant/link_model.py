@@ -87,7 +87,7 @@ class _ZohCache:
         self._cache: dict = {}
 
     def matrices(self, dt: float):
-        key = round(dt, 15)
+        key = round(dt, 12)  # float drift of segment lengths must not defeat the cache (1 ps resolution)
         if key not in self._cache:
             discrete = control.sample_system(self.system, dt, "zoh")
             self._cache[key] = (np.asarray(discrete.A, float), np.asarray(discrete.B, float)[:, 0])

@@ -1,0 +1,1 @@
+"""SignalSource FMU: reference waveforms as part of the system (so SSP exports are complete)."""
