@@ -111,11 +111,14 @@ def pole_placement_rhs(theta, desired) -> np.ndarray:
 
 def design_problem(theta) -> str | None:
     """Why the pole-placement system for `theta` is ill-conditioned, or None if it is fine."""
-    a1, a2, b1, b2 = theta
+    a1, a2, b1, b2 = (float(p) for p in theta)
     if abs(b1 + b2) < B_SUM_RELATIVE_TOLERANCE * (abs(b1) + abs(b2)):
         return f"static gain B(1) = b1 + b2 = {b1 + b2:.3g} is almost zero"
-    resultant = a1 * b1 * b2 - a2 * b1**2 - b2**2
-    scale = abs(a1 * b1 * b2) + abs(a2) * b1**2 + b2**2
+    products = (a1 * b1 * b2, a2 * b1 * b1, b2 * b2)  # Python floats: overflow gives inf, no warning
+    if not all(map(math.isfinite, products)):
+        return f"ARX estimate {[a1, a2, b1, b2]} is out of floating-point range"
+    resultant = products[0] - products[1] - products[2]
+    scale = sum(map(abs, products))
     if abs(resultant) < RESULTANT_RELATIVE_TOLERANCE * scale:
         return f"A and B almost share a root (resultant {resultant:.3g})"
     condition = np.linalg.cond(pole_placement_matrix(theta))
@@ -254,7 +257,12 @@ class StrPpController:
         if largest_pole >= 1.0:
             self._warnings.append(
                 f"designed closed-loop poles alpha={self.alpha:g} (double), {self.alpha:g} +- j{abs(self.omega):g} "
-                f"reach |z| = {largest_pole:.4g} >= 1: the closed loop is unstable by design"
+                f"reach |z| = {largest_pole:.4g} >= 1: the closed loop is not asymptotically stable by design"
+            )
+        if self.prefilter and not abs(theta0[3]) < abs(theta0[2]):
+            self._warnings.append(
+                f"reference prefilter bypassed: B zero {-theta0[3] / theta0[2]:.4g} of initial_theta "
+                "is outside the unit circle"
             )
         self.reset()
 
@@ -278,7 +286,7 @@ class StrPpController:
         self._design_b1, self._design_b2 = float(theta0[2]), float(theta0[3])  # B of the design in force
         self._prediction_error = 0.0
         self._design_held = False
-        self._prefilter_active = False
+        self._prefilter_active = self.prefilter and abs(self._design_b2) < abs(self._design_b1)
 
     def pop_warnings(self) -> list[str]:
         """Messages for the caller's log since the last call (designed poles outside the
