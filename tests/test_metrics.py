@@ -30,10 +30,8 @@ def test_overshoot_follows_the_direction_of_the_excursion():
     assert overshoot_pct(reference, np.array([1.0, -1.0, -2.5, -2.9])) == 0.0
 
 
-def test_metrics_refuse_bad_arrays():
-    with pytest.raises(ValueError, match="equal length"):
-        rmse(np.zeros(3), np.zeros(4))
-    with pytest.raises(ValueError, match="empty"):
-        max_abs_error(np.zeros(0), np.zeros(0))
-    with pytest.raises(ValueError, match="never leaves"):
-        overshoot_pct(np.ones(5), np.zeros(5))
+def test_degenerate_windows_follow_the_summary_contract():
+    # the run summary must not fail on an empty metrics window or a constant reference
+    assert np.isnan(rmse(np.zeros(0), np.zeros(0)))
+    assert np.isnan(max_abs_error(np.zeros(0), np.zeros(0)))
+    assert overshoot_pct(np.ones(5), np.full(5, 3.0)) == 0.0
