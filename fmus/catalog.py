@@ -37,6 +37,7 @@ class FmuSource:
 
 CATALOG = (
     FmuSource("PamLinkModel", "pam_plant/pam_link_model_fmu.py", ("pam_plant",)),
+    FmuSource("StrPpController", "str_pp_controller/str_pp_controller_fmu.py", ("str_pp_controller",)),
 )
 
 

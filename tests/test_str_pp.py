@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from fmus.common.rls import RecursiveLeastSquares
-from fmus.str_pp_controller.closed_loop import measurement_noise, reference_signal, simulate_closed_loop
+from fmus.pam_plant.link_model import LinkModel, LinkModelParameters, link_transfer_function
+from fmus.str_pp_controller.closed_loop import simulate_closed_loop
 from fmus.str_pp_controller.str_pp import (
     TABLE1_THETA,
     ControllerPolynomials,
@@ -20,22 +21,30 @@ from fmus.str_pp_controller.str_pp import (
     solve_pole_placement,
 )
 from orchestrator.metrics import overshoot_pct, rmse
+from orchestrator.sources import make_source
 
 TS = 0.01
 N_SAMPLES = 2000  # 20 s, models.md A.9
 TIME = np.arange(N_SAMPLES) * TS
 LINKS = ("link1", "link2")
+AMPLITUDE = 4.0  # deg, models.md A.9
 
-# seed 000 Fig. 9: continuous link models, deg per V of valve-voltage deviation (models.md A.8)
-FIG9_TF = {
-    "link1": control.tf([154.2, 131.1], [1.0, 6.337, 12.39]),
-    "link2": control.tf([-104.6, 433.2], [1.0, 9.846, 41.49]),
+# models.md A.9 references, as scenario source tables
+REFERENCES = {
+    "ramp": dict(kind="trapezoid", unit="deg", amplitude=AMPLITUDE,
+                 rise_start=1.0, rise_end=5.0, fall_start=10.0, fall_end=14.0),
+    "sine": dict(kind="sine", unit="deg", amplitude=AMPLITUDE, frequency_hz=0.1),
+    "saw": dict(kind="sawtooth", unit="deg", amplitude=AMPLITUDE, period=5.0),
 }
 
 
+def reference_deg(kind):
+    return np.degrees(make_source(kind, REFERENCES[kind]).evaluate(TIME))
+
+
 def zoh_link(link):
-    """Exact ZOH image of the Fig. 9 TF at Ts = 0.01 s."""
-    return control.sample_system(FIG9_TF[link], TS, "zoh")
+    """Exact ZOH image of the Fig. 9 TF (models.md A.8) at Ts = 0.01 s."""
+    return control.sample_system(link_transfer_function(int(link[-1])), TS, "zoh")
 
 
 def arx_theta(discrete_tf):
@@ -45,16 +54,12 @@ def arx_theta(discrete_tf):
     return np.concatenate([denominator[1:], numerator])
 
 
-@pytest.fixture(scope="module")
-def noise():
-    """models.md A.9 measurement noise, Pn = 0.1."""
-    return measurement_noise(N_SAMPLES, TS, noise_power=0.1, seed=1)
-
-
-def closed_loop(link, reference="ramp", noise=None, **parameters):
+def closed_loop(link, reference="ramp", noise_seed=1, **parameters):
+    """STR-PP on the Fig. 9 link model with the A.9 measurement noise (Pn = 0.1)."""
     controller = StrPpController(initial_theta=TABLE1_THETA[link], **parameters)
-    run = simulate_closed_loop(controller, zoh_link(link), reference_signal(reference, TIME), noise)
-    return controller, run
+    plant = LinkModel(LinkModelParameters(link=int(link[-1]), noise_enabled=True, noise_power=0.1,
+                                          noise_sample_time=TS, noise_seed=noise_seed))
+    return controller, simulate_closed_loop(controller, plant, reference_deg(reference))
 
 
 # ---- design (A.1-A.5) -----------------------------------------------------------------
@@ -176,8 +181,7 @@ def test_design_problem_detects_the_two_singularities():
 
 def test_held_design_is_the_last_good_one():
     # plain RLS with lambda = 0.75 wanders into B(1) = 0 on link 1 (models.md A.9)
-    _, run = closed_loop("link1", noise=measurement_noise(N_SAMPLES, TS, 0.1, seed=1),
-                         forgetting_factor=0.75, trace_bound=math.inf)
+    _, run = closed_loop("link1", forgetting_factor=0.75, trace_bound=math.inf)
     held = run.design_held
     assert held.any() and not held.all() and not held[0]
     desired = desired_polynomial(0.5, 0.1)
@@ -190,8 +194,8 @@ def test_held_design_is_the_last_good_one():
             assert np.array_equal(run.design[k], solve_pole_placement(run.estimates[k], desired).as_array())
 
 
-def test_control_law_is_eq8_on_applied_inputs(noise):
-    controller, run = closed_loop("link1", reference="saw", noise=noise)
+def test_control_law_is_eq8_on_applied_inputs():
+    controller, run = closed_loop("link1", reference="saw")
     assert 0.05 < run.saturated_fraction < 0.5  # saturation is exercised
     u = run.voltage - controller.voltage_centre
     y, w = run.measured, run.reference
@@ -319,37 +323,37 @@ def test_set_state_refuses_a_wrong_state():
         controller.set_state(state)
 
 
-# ---- closed loop (models.md A.9, Pn = 0.1) --------------------------------------------
+# ---- closed loop (models.md A.9, Pn = 0.1); metrics on the measured angle ------------
 
 
-def test_link2_ramp_tracks_without_overshoot(noise):
-    _, run = closed_loop("link2", noise=noise)
+def test_link2_ramp_tracks_without_overshoot():
+    _, run = closed_loop("link2")
     first_rise_and_hold = run.time < 10.0  # overshoot as in models.md A.9: on reaching the first plateau
-    assert rmse(run.reference, run.angle) <= 0.25  # models.md: 0.188 deg
-    assert overshoot_pct(run.reference[first_rise_and_hold], run.angle[first_rise_and_hold]) <= 2.0  # 0.9 %
-    assert abs(run.angle[995] - 4.0) <= 0.05  # offset-free at the end of the hold
+    assert rmse(run.reference, run.measured) <= 0.25  # models.md: 0.188 deg
+    assert overshoot_pct(run.reference[first_rise_and_hold], run.measured[first_rise_and_hold]) <= 2.0  # 0.9 %
+    assert abs(run.measured[995] - 4.0) <= 0.05  # offset-free at the end of the hold
 
 
-def test_prefilter_fixes_link1_ramp(noise):
-    _, plain = closed_loop("link1", noise=noise)
-    _, filtered = closed_loop("link1", noise=noise, prefilter=True)
-    assert rmse(filtered.reference, filtered.angle) <= 0.25  # models.md: 0.151 deg
-    assert rmse(plain.reference, plain.angle) > 0.5  # models.md: 0.722 deg, zero 0.9915 uncancelled
+def test_prefilter_fixes_link1_ramp():
+    _, plain = closed_loop("link1")
+    _, filtered = closed_loop("link1", prefilter=True)
+    assert rmse(filtered.reference, filtered.measured) <= 0.25  # models.md: 0.151 deg
+    assert rmse(plain.reference, plain.measured) > 0.5  # models.md: 0.722 deg, zero 0.9915 uncancelled
 
 
-def test_prefilter_is_bypassed_for_non_minimum_phase_link2(noise):
-    controller, filtered = closed_loop("link2", noise=noise, prefilter=True)
+def test_prefilter_is_bypassed_for_non_minimum_phase_link2():
+    controller, filtered = closed_loop("link2", prefilter=True)
     assert any("bypassed" in m for m in controller.pop_warnings())
     assert not controller.outputs.prefilter_active
-    _, plain = closed_loop("link2", noise=noise)
+    _, plain = closed_loop("link2")
     assert np.array_equal(filtered.voltage, plain.voltage)
 
 
-def test_small_forgetting_factor_makes_the_estimates_wander(noise):
+def test_small_forgetting_factor_makes_the_estimates_wander():
     true_theta = arx_theta(zoh_link("link1"))
     wander = {}
     for forgetting_factor, trace_bound in [(0.99, math.inf), (0.75, math.inf), (0.75, 1e3)]:
-        _, run = closed_loop("link1", noise=noise, forgetting_factor=forgetting_factor, trace_bound=trace_bound)
+        _, run = closed_loop("link1", forgetting_factor=forgetting_factor, trace_bound=trace_bound)
         wander[forgetting_factor, trace_bound] = run.parameter_rms_deviation(true_theta)
     # models.md A.9: 1.2e-4 (0.99) against 1.23 (0.75, plain RLS); trace bounding: 1.4e-3
     assert wander[0.75, math.inf] > 100.0 * wander[0.99, math.inf]
@@ -357,9 +361,9 @@ def test_small_forgetting_factor_makes_the_estimates_wander(noise):
 
 
 @pytest.mark.parametrize("link", LINKS)
-def test_poles_at_one_plus_j_one_give_a_saturated_limit_cycle(link, noise):
-    _, run = closed_loop(link, noise=noise, alpha=1.0, omega=1.0)
+def test_poles_at_one_plus_j_one_give_a_saturated_limit_cycle(link):
+    _, run = closed_loop(link, alpha=1.0, omega=1.0)
     last_5_s = run.time >= 15.0
     assert run.saturated_fraction > 0.5  # models.md A.9: 0.66
     assert np.mean(run.saturated[last_5_s]) > 0.5  # sustained, not a transient
-    assert rmse(run.reference, run.angle) > 2.0  # no tracking (0.19-0.72 deg with 0.5 + j0.1)
+    assert rmse(run.reference, run.measured) > 2.0  # no tracking (0.19-0.72 deg with 0.5 + j0.1)
