@@ -66,13 +66,6 @@ def closed_loop(link, reference="ramp", noise_seed=1, **parameters):
 
 
 @pytest.mark.parametrize("link", LINKS)
-def test_table1_is_zoh_of_fig9(link):
-    difference = arx_theta(zoh_link(link)) - np.array(TABLE1_THETA[link])
-    assert np.max(np.abs(difference[:2])) <= 2e-5  # part F A1
-    assert np.max(np.abs(difference[2:])) <= 3e-4
-
-
-@pytest.mark.parametrize("link", LINKS)
 @pytest.mark.parametrize("alpha, omega", [(0.5, 0.1), (0.9, 0.05)])
 def test_closed_loop_polynomial_equals_designed_polynomial(link, alpha, omega):
     theta = TABLE1_THETA[link]

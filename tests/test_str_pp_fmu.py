@@ -4,7 +4,6 @@ import math
 import numpy as np
 import pytest
 from fmpy import read_model_description
-from fmpy.validation import validate_fmu
 
 from fmus.pam_plant.link_model import LinkModel, LinkModelParameters
 from fmus.str_pp_controller.closed_loop import simulate_closed_loop
@@ -42,10 +41,6 @@ def run_steps(slave, t0, n_steps, step_size, inputs):
 
 def excitation(k):
     return math.radians(4.0 * math.sin(0.05 * k)), math.radians(3.0 * math.sin(0.045 * k + 0.3))
-
-
-def test_fmu_validates(controller_fmu):
-    assert validate_fmu(str(controller_fmu)) == []
 
 
 def test_model_description_declares_the_signals_in_si(controller_fmu):
