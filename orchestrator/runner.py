@@ -101,7 +101,7 @@ def make_fmu_slaves(system: System, fmu_dir: Path, replace: Mapping[str, Slave])
         if name in replace:
             slaves[name] = replace[name]
             continue
-        path = Path(fmu_dir) / f"{component.fmu}.fmu"
+        path = Path(component.fmu) if component.fmu.endswith(".fmu") else Path(fmu_dir) / f"{component.fmu}.fmu"
         if not path.is_file():
             raise SlaveError(f"FMU not found: {path} (run `pamcosim build`)")
         slaves[name] = FmuSlave(name, path, component.step, needed_in[name], needed_out[name])

@@ -1,0 +1,200 @@
+"""SSP 1.0 system files: write a scenario as an ``.ssp`` archive, read one back as a `System`.
+
+An exported archive holds ``SystemStructure.ssd`` (version 1.0: components, connectors
+with units, connections, inline parameter bindings per component, the default
+experiment) and the FMUs under ``resources/``. What SSP 1.0 cannot express (each
+component's communication step, the master mode and Gauss-Seidel order, tracked signals,
+figures) travels in an annotation of type ``org.pam-cosim.scenario`` (JSON); another tool
+ignores it, our master reads it back, so a scenario and its export give identical results.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from fmpy import read_model_description
+
+from orchestrator.archive import check_archive
+from orchestrator.system import Component, ScenarioError, System, Tracked
+
+SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+ANNOTATION_TYPE = "org.pam-cosim.scenario"
+PAM = "https://github.com/pam-cosim/pam-cosim/scenario"
+for prefix, uri in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV), ("pamcosim", PAM)):
+    ET.register_namespace(prefix, uri)
+
+#: SI base-unit exponents of the units our FMUs use (SSP ssc:BaseUnit attributes)
+BASE_UNITS = {
+    "rad": {"rad": 1}, "rad/s": {"rad": 1, "s": -1}, "rad/s2": {"rad": 1, "s": -2},
+    "Pa": {"kg": 1, "m": -1, "s": -2}, "Pa/s": {"kg": 1, "m": -1, "s": -3},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "s": {"s": 1}, "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N": {"kg": 1, "m": 1, "s": -2}, "m": {"m": 1}, "m3": {"m": 3}, "kg": {"kg": 1}, "1": {},
+}
+
+
+def _q(ns, tag):
+    return f"{{{ns}}}{tag}"
+
+
+def _value_text(kind: str, value) -> str:
+    if kind == "Real":
+        return repr(float(value))
+    if kind == "Integer":
+        return str(int(value))
+    if kind == "Boolean":
+        return "true" if value else "false"
+    return str(value)
+
+
+def build_ssd(system: System, fmu_paths: dict) -> ET.Element:
+    """The SystemStructure.ssd tree of `system`; `fmu_paths` maps FMU model name -> .fmu file."""
+    root = ET.Element(_q(SSD, "SystemStructureDescription"), version="1.0", name=system.name)
+    ssd_system = ET.SubElement(root, _q(SSD, "System"), name=system.name)
+    elements = ET.SubElement(ssd_system, _q(SSD, "Elements"))
+    used_units = set()
+    needed: dict = {n: set() for n in system.components}
+    for src, dst in system.connections:
+        for ref in (src, dst):
+            owner, signal = system.signal_owner(ref)
+            needed[owner].add(signal)
+    annotation = {"steps": {}, "mode": system.mode, "order": system.order, "sources": system.sources,
+                  "tracking": [vars(t) | {"overshoot_window": list(t.overshoot_window) if t.overshoot_window else None}
+                               for t in system.tracking],
+                  "plots": system.plots, "description": system.description,
+                  "record": {n: c.record for n, c in system.components.items()}}
+    for name, component in system.components.items():
+        md = read_model_description(str(fmu_paths[component.fmu]))
+        variables = {v.name: v for v in md.modelVariables}
+        annotation["steps"][name] = component.step
+        element = ET.SubElement(elements, _q(SSD, "Component"), name=name,
+                                type="application/x-fmu-sharedlibrary", source=f"resources/{component.fmu}.fmu")
+        connectors = ET.SubElement(element, _q(SSD, "Connectors"))
+        wanted = needed[name] | set(component.record)
+        for variable in md.modelVariables:
+            if variable.causality in ("input", "output") and variable.type == "Real" and variable.name in wanted:
+                connector = ET.SubElement(connectors, _q(SSD, "Connector"), name=variable.name,
+                                          kind=variable.causality)
+                attributes = {"unit": variable.unit} if variable.unit else {}
+                ET.SubElement(connector, _q(SSC, "Real"), attributes)
+                if variable.unit:
+                    used_units.add(variable.unit)
+        if component.parameters:
+            bindings = ET.SubElement(element, _q(SSD, "ParameterBindings"))
+            binding = ET.SubElement(bindings, _q(SSD, "ParameterBinding"))
+            values = ET.SubElement(binding, _q(SSD, "ParameterValues"))
+            parameter_set = ET.SubElement(values, _q(SSV, "ParameterSet"), version="1.0", name=name)
+            parameters = ET.SubElement(parameter_set, _q(SSV, "Parameters"))
+            for pname, value in component.parameters.items():
+                if pname not in variables:
+                    raise ScenarioError(f"{system.name}: {name}: unknown parameter {pname!r} of {component.fmu}")
+                kind = variables[pname].type
+                parameter = ET.SubElement(parameters, _q(SSV, "Parameter"), name=pname)
+                ET.SubElement(parameter, _q(SSV, kind), value=_value_text(kind, value))
+    connections = ET.SubElement(ssd_system, _q(SSD, "Connections"))
+    for src, dst in system.connections:
+        (s_owner, s_signal), (d_owner, d_signal) = system.signal_owner(src), system.signal_owner(dst)
+        ET.SubElement(connections, _q(SSD, "Connection"), startElement=s_owner, startConnector=s_signal,
+                      endElement=d_owner, endConnector=d_signal)
+    if used_units:
+        units = ET.SubElement(root, _q(SSD, "Units"))
+        for unit in sorted(used_units):
+            u = ET.SubElement(units, _q(SSC, "Unit"), name=unit)
+            ET.SubElement(u, _q(SSC, "BaseUnit"), {k: str(v) for k, v in BASE_UNITS.get(unit, {}).items()})
+    ET.SubElement(root, _q(SSD, "DefaultExperiment"), startTime="0.0", stopTime=repr(system.stop_time))
+    annotations = ET.SubElement(root, _q(SSD, "Annotations"))
+    ann = ET.SubElement(annotations, _q(SSC, "Annotation"), type=ANNOTATION_TYPE)
+    ET.SubElement(ann, _q(PAM, "Scenario")).text = json.dumps(annotation, sort_keys=True)
+    return root
+
+
+def export_ssp(system: System, out_path: Path, fmu_dir: Path) -> Path:
+    """Write `system` as an SSP 1.0 archive with its FMUs; return the archive path."""
+    out_path = Path(out_path)
+    fmu_paths = {}
+    for component in system.components.values():
+        path = Path(fmu_dir) / f"{component.fmu}.fmu"
+        if not path.is_file():
+            raise ScenarioError(f"FMU not found: {path} (run `pamcosim build`)")
+        fmu_paths[component.fmu] = path
+    root = build_ssd(system, fmu_paths)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(out_path, "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("SystemStructure.ssd", ET.tostring(root, xml_declaration=True, encoding="UTF-8"))
+        for model, path in sorted(fmu_paths.items()):
+            archive.write(path, f"resources/{model}.fmu")
+    return out_path
+
+
+def validate_ssp(path: Path) -> list[str]:
+    """Problems of an SSP archive (empty = valid): archive safety and fmpy's SSD schema check."""
+    from fmpy.ssp.ssd import read_ssd
+
+    try:
+        check_archive(path)
+        read_ssd(str(path), validate=True)
+    except Exception as error:  # fmpy raises a bare Exception with the schema messages
+        return [str(error)]
+    return []
+
+
+def read_ssp(path: Path, extract_to: Path | None = None) -> System:
+    """Read an SSP archive into a `System` whose components point at the extracted FMUs."""
+    path = Path(path)
+    problems = validate_ssp(path)
+    if problems:
+        raise ScenarioError(f"{path}: {problems[0]}")
+    folder = Path(extract_to) if extract_to else Path(tempfile.mkdtemp(prefix="pamcosim_ssp_"))
+    with zipfile.ZipFile(path) as archive:
+        archive.extractall(folder)
+    root = ET.parse(folder / "SystemStructure.ssd").getroot()
+    ssd_system = root.find(_q(SSD, "System"))
+    extra = {}
+    ann = root.find(f"{_q(SSD, 'Annotations')}/{_q(SSC, 'Annotation')}[@type='{ANNOTATION_TYPE}']")
+    if ann is not None:
+        extra = json.loads(ann.find(_q(PAM, "Scenario")).text)
+    experiment = root.find(_q(SSD, "DefaultExperiment"))
+    stop_time = float(experiment.get("stopTime")) if experiment is not None and experiment.get("stopTime") else 1.0
+    components = {}
+    for element in ssd_system.find(_q(SSD, "Elements")):
+        name = element.get("name")
+        source = element.get("source")
+        fmu = folder / source
+        if not fmu.is_file():
+            raise ScenarioError(f"{path}: component {name}: {source} is not in the archive")
+        parameters = {}
+        for parameter in element.iter(_q(SSV, "Parameter")):
+            typed = parameter[0]
+            kind, text = typed.tag.split("}")[1], typed.get("value")
+            parameters[parameter.get("name")] = {
+                "Real": float, "Integer": int, "Boolean": lambda x: x == "true", "String": str}[kind](text)
+        step = extra.get("steps", {}).get(name)
+        if step is None:
+            raise ScenarioError(f"{path}: no communication step for {name} (no pam-cosim annotation); "
+                                "only archives written by `pamcosim export-ssp` carry the steps")
+        record = extra.get("record", {}).get(name, [])
+        components[name] = Component(name, str(fmu), float(step), parameters, list(record))
+    connections = []
+    for c in ssd_system.find(_q(SSD, "Connections")) or []:
+        connections.append((f"{c.get('startElement')}.{c.get('startConnector')}",
+                            f"{c.get('endElement')}.{c.get('endConnector')}"))
+    tracking = [Tracked(t["name"], t["reference"], t["measured"], t["control"], t["after"], t["group"],
+                        tuple(t["overshoot_window"]) if t.get("overshoot_window") else None)
+                for t in extra.get("tracking", [])]
+    return System(root.get("name"), extra.get("description", ""), stop_time, extra.get("mode", "gauss-seidel"),
+                  components, dict(extra.get("sources", {})), connections, list(extra.get("order", [])), tracking,
+                  list(extra.get("plots", [])), path)
+
+
+def remove_extraction(system: System) -> None:
+    """Delete the folder `read_ssp` extracted the FMUs into."""
+    for component in system.components.values():
+        folder = Path(component.fmu).parent.parent
+        if folder.name.startswith("pamcosim_ssp_"):
+            shutil.rmtree(folder, ignore_errors=True)
+            return
