@@ -1,0 +1,99 @@
+"""Outputs of an identification run: identification.json, validation plots, STR-PP parameters."""
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Mapping
+from pathlib import Path
+
+from matplotlib.figure import Figure
+
+from orchestrator.identification.arx import ArxModel
+from orchestrator.identification.compare import IdentificationResult
+
+#: default STR-PP parameter names for the initial ARX estimate (ARX coefficient -> FMU parameter)
+STRPP_PARAMETER_NAMES = {"a1": "initial_a1", "a2": "initial_a2",
+                         "b1": "initial_b1", "b2": "initial_b2"}
+
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def write_report(result: IdentificationResult, out_dir: str | Path) -> list[Path]:
+    """Write ``identification.json`` and ``identification_validation.png`` into `out_dir`.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    json_path = out_dir / "identification.json"
+    json_path.write_text(json.dumps(_finite_or_none(result.to_dict()), indent=2) + "\n")
+    plot_path = out_dir / "identification_validation.png"
+    plot_validation(result, plot_path)
+    return [json_path, plot_path]
+
+
+def plot_validation(result: IdentificationResult, path: str | Path) -> None:
+    """One panel per model: measured vs free-run simulated angle on the validation half (PNG)."""
+    data = result.validation
+    names = list(result.models)
+    figure = Figure(figsize=(9.0, 1.9 * len(names) + 0.8), layout="constrained")
+    axes = figure.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, name in zip(axes, names):
+        ax.plot(data.time, data.y, color="0.3", lw=1.0, label="measured")
+        ax.plot(data.time, result.models[name].simulate(data), lw=1.0, label=name)
+        fit = result.metrics[name]["val_sim_fit_pct"]
+        ax.set_title(f"{name}: simulation fit {fit:.1f} %", fontsize=9, loc="left")
+        ax.set_ylabel("angle dev. [deg]")
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(True, lw=0.3)
+    axes[-1].set_xlabel("time [s]")
+    figure.savefig(path, dpi=110)
+
+
+def write_strpp_parameters(model: ArxModel, path: str | Path, instance: str = "controller",
+                           names: Mapping[str, str] = STRPP_PARAMETER_NAMES,
+                           comment: str = "") -> None:
+    """Write the ARX estimate as STR-PP initial parameters in a TOML table.
+
+    Parameters
+    ----------
+    model : ArxModel
+        An na = nb = 2, nk = 1 model (the STR-PP plant model, models.md A.1).
+    path : str or pathlib.Path
+        TOML file to write.
+    instance : str
+        Table name: the controller's instance name in the scenario.
+    names : mapping
+        ARX coefficient ('a1', 'a2', 'b1', 'b2') -> FMU parameter name.
+    comment : str
+        One line written as a TOML comment above the table (e.g. where the model came from).
+    """
+    if (model.na, model.nb, model.nk) != (2, 2, 1):
+        raise ValueError(f"STR-PP needs an ARX with na = nb = 2, nk = 1, got "
+                         f"na = {model.na}, nb = {model.nb}, nk = {model.nk}")
+    if set(names) != set(STRPP_PARAMETER_NAMES):
+        raise ValueError(f"names must map exactly {sorted(STRPP_PARAMETER_NAMES)}, got {sorted(names)}")
+    values = dict(zip(("a1", "a2", "b1", "b2"), model.theta.tolist()))
+    lines = [f"# {line}" for line in comment.splitlines()]
+    lines.append(f"[{_toml_key(instance)}]")
+    lines += [f"{_toml_key(names[k])} = {values[k]!r}" for k in ("a1", "a2", "b1", "b2")]
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+def _toml_key(key: str) -> str:
+    return key if _BARE_KEY.match(key) else json.dumps(key)
+
+
+def _finite_or_none(value):
+    """Replace inf / nan (not valid JSON) by None, recursively."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    return value
