@@ -96,8 +96,8 @@ class GaResult:
     fitness : float
         Its fitness 1/MSE of the training simulation error [1/deg^2].
     best_fitness : numpy.ndarray
-        Best-so-far fitness after the initial population and after each generation,
-        shape (generations + 1,).
+        Best fitness present in the population, initially and after each
+        generation, shape (generations + 1,); elitism makes it non-decreasing.
     mean_fitness : numpy.ndarray
         Population mean fitness at the same points, shape (generations + 1,).
     extinctions : list of int
@@ -186,7 +186,7 @@ def mga_arx(data: IoData, settings: GaSettings = GaSettings(), seed: int | None 
     fitness = evaluate(population)
     elite = population[np.argmax(fitness)].copy()
     elite_fitness = fitness.max()
-    best_history, mean_history, extinctions = [elite_fitness], [fitness.mean()], []
+    best_history, mean_history, extinctions = [fitness.max()], [fitness.mean()], []
     stagnant = 0
     for generation in range(1, s.generations + 1):
         scaled = linear_scaling(fitness, s.scaling_factor)
@@ -212,7 +212,7 @@ def mga_arx(data: IoData, settings: GaSettings = GaSettings(), seed: int | None 
             fitness = evaluate(population)
             extinctions.append(generation)
             stagnant = 0
-        best_history.append(elite_fitness)
+        best_history.append(fitness.max())
         mean_history.append(fitness.mean())
         if progress is not None:
             progress(generation, s.generations, f"best F = {elite_fitness:.4g}")
