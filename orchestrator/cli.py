@@ -6,7 +6,7 @@ import argparse
 import importlib
 import sys
 
-VERBS = ("build", "validate", "scenarios", "run")
+VERBS = ("build", "validate", "scenarios", "run", "identify")
 
 
 class CliError(Exception):

@@ -271,8 +271,10 @@ def test_nn_progress_is_reported_up_to_the_total():
     calls = []
     train_neural(training, "nnoe", hidden_units=3, max_nfev=5, random_starts=2,
                  progress=lambda done, total, status: calls.append((done, total, status)))
-    assert calls[-1] == (10, 10, "nnoe")
-    assert all(total == 10 and done <= 10 for done, total, _ in calls)
+    assert calls[-1] == (10, 10, "start 2/2")
+    assert all(total == 10 for _, total, _ in calls)
+    done = [d for d, _, _ in calls]
+    assert done == sorted(done) and done[-1] == 10
 
 
 def test_nn_refuses_a_constant_output_and_unknown_activation():

@@ -197,41 +197,41 @@ def identify(training: IoData, validation: IoData, methods: Sequence[str] = DEFA
         return lambda done, total, status: progress(method, done, total, status)
 
     s = settings
-    fitted: dict[str, tuple[Model, float]] = {}
+    fitted: dict[str, tuple[Model, float]] = {}   # method -> (model, fit time [s])
     details: dict[str, dict] = {}
 
-    def timed(name, fit):
+    def timed(fit):
         started = time.perf_counter()
-        fitted[name] = (fit(), time.perf_counter() - started)
-        return fitted[name][0]
+        value = fit()
+        return value, time.perf_counter() - started
 
     def needed(*names):
         return any(n in methods for n in names)
 
     if needed("ls_arx", "oe_arx"):
-        ls_model = timed("ls_arx", lambda: ls_arx(training))
+        fitted["ls_arx"] = timed(lambda: ls_arx(training))
     if needed("oe_arx"):
-        timed("oe_arx", lambda: oe_arx(training, initial=ls_model))
+        fitted["oe_arx"] = timed(lambda: oe_arx(training, initial=fitted["ls_arx"][0]))
     if needed("mga", "mga_lm"):
-        ga = timed("mga", lambda: mga_arx(training, s.ga, seed=s.seed, progress=report("mga")))
-        fitted["mga"] = (ga.model, fitted["mga"][1])
+        ga, seconds = timed(lambda: mga_arx(training, s.ga, seed=s.seed, progress=report("mga")))
+        fitted["mga"] = (ga.model, seconds)
         details["mga"] = {"ga_best_fitness": ga.best_fitness.tolist(),
                           "ga_extinctions": ga.extinctions}
         if needed("mga_lm"):
-            timed("mga_lm", lambda: oe_arx(training, initial=ga.model))
+            fitted["mga_lm"] = timed(lambda: oe_arx(training, initial=ga.model))
     network = dict(hidden_units=s.hidden_units, hidden_activation=s.hidden_activation,
                    max_nfev=s.nn_max_nfev, seed=s.seed)
     if needed("nnarx") or (needed("nnoe", "nnarmax") and s.nn_start_from_nnarx):
-        nnarx = timed("nnarx", lambda: train_neural(training, "nnarx", random_starts=s.nn_random_starts,
-                                                    progress=report("nnarx"), **network))
+        fitted["nnarx"] = timed(lambda: train_neural(training, "nnarx", random_starts=s.nn_random_starts,
+                                                     progress=report("nnarx"), **network))
     for structure in ("nnoe", "nnarmax"):
         if needed(structure):
             if s.nn_start_from_nnarx:
-                start = dict(initial=nnarx, random_starts=0)
+                start = dict(initial=fitted["nnarx"][0], random_starts=0)
             else:
                 start = dict(random_starts=s.nn_random_starts)
-            timed(structure, lambda: train_neural(training, structure, progress=report(structure),
-                                                  **start, **network))
+            fitted[structure] = timed(lambda: train_neural(training, structure, progress=report(structure),
+                                                           **start, **network))
 
     models, metrics = {}, {}
     for name in METHODS:

@@ -347,27 +347,29 @@ def train_neural(data: IoData, structure: str = "nnarx", hidden_units: int = 5,
     starts += [rng.normal(0.0, initial_std, network.n_parameters) for _ in range(random_starts)]
     u_s, y_s = data.u / u_scale, data.y / y_scale
 
-    total, done = max_nfev * len(starts), 0
+    total = max_nfev * len(starts)
+    start_number, jacobians_in_start = 0, 0
 
     def residuals(p):
         return network.residuals_and_jacobian(p, u_s, y_s, with_jacobian=False)[0]
 
     def jacobian(p):
-        nonlocal done
-        done += 1
+        nonlocal jacobians_in_start
+        jacobians_in_start += 1
         if progress is not None:
-            progress(min(done, total), total, structure)
+            done = min(start_number * max_nfev + jacobians_in_start, total)
+            progress(done, total, f"start {start_number + 1}/{len(starts)}")
         return network.residuals_and_jacobian(p, u_s, y_s)[1]
 
     best = None
-    for start_index, start in enumerate(starts):
-        done = start_index * max_nfev
+    for start_number, start in enumerate(starts):
+        jacobians_in_start = 0
         solution = least_squares(residuals, start, jac=jacobian, method="lm", max_nfev=max_nfev,
                                  ftol=tolerance, xtol=tolerance, gtol=tolerance)
         if best is None or solution.cost < best.cost:
             best = solution
     if progress is not None:
-        progress(total, total, structure)
+        progress(total, total, f"start {len(starts)}/{len(starts)}")
     w1, b1, w2, b2 = network.unpack(best.x)
     return NeuralModel(structure, w1.copy(), b1.copy(), w2.copy(), b2, hidden_activation,
                        u_scale, y_scale, na, nb, nk, data.sample_time)

@@ -81,6 +81,25 @@ class Prbs:
         sequence, _ = max_len_seq(n, state=state, taps=scipy_taps)
         return sequence
 
+    def at(self, times) -> np.ndarray:
+        """The PRBS voltage at experiment times (bit k holds over [k, k+1) bit times) [V].
+
+        Parameters
+        ----------
+        times : array_like
+            Times >= 0 [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            Voltage [V], shape of `times`; the sequence repeats after one period.
+        """
+        times = np.asarray(times, dtype=float)
+        if (times < 0.0).any():
+            raise ValueError("PRBS times must be >= 0 s")
+        bit_index = np.floor(times / self.bit_time + 1e-9).astype(np.int64) % self.period_bits
+        return np.where(self.bits()[bit_index] == 1, self.high, self.low)
+
     def voltage(self, n_samples: int, sample_time: float) -> np.ndarray:
         """The PRBS sampled at `sample_time`, repeating after one period.
 
@@ -98,14 +117,18 @@ class Prbs:
         """
         if n_samples < 1:
             raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        self.samples_per_bit(sample_time)
+        return self.at(sample_time * np.arange(n_samples))
+
+    def samples_per_bit(self, sample_time: float) -> int:
+        """Samples per bit; ValueError unless `bit_time` is a whole multiple of `sample_time` [s]."""
         if not sample_time > 0.0:
             raise ValueError(f"sample_time must be > 0 s, got {sample_time}")
-        samples_per_bit = round(self.bit_time / sample_time)
-        if samples_per_bit < 1 or abs(samples_per_bit * sample_time - self.bit_time) > 1e-9 * self.bit_time:
+        count = round(self.bit_time / sample_time)
+        if count < 1 or abs(count * sample_time - self.bit_time) > 1e-9 * self.bit_time:
             raise ValueError(f"bit_time ({self.bit_time} s) must be a whole multiple of "
                              f"sample_time ({sample_time} s)")
-        bit_index = (np.arange(n_samples) // samples_per_bit) % self.period_bits
-        return np.where(self.bits()[bit_index] == 1, self.high, self.low)
+        return count
 
 
 def _is_maximum_length(bits: np.ndarray, register_bits: int) -> bool:

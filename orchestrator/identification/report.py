@@ -19,8 +19,16 @@ STRPP_PARAMETER_NAMES = {"a1": "initial_a1", "a2": "initial_a2",
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
-def write_report(result: IdentificationResult, out_dir: str | Path) -> list[Path]:
+def write_report(result: IdentificationResult, out_dir: str | Path,
+                 experiment: Mapping | None = None) -> list[Path]:
     """Write ``identification.json`` and ``identification_validation.png`` into `out_dir`.
+
+    Parameters
+    ----------
+    result : IdentificationResult
+    out_dir : str or pathlib.Path
+    experiment : mapping, optional
+        Facts about the experiment (plant, joint, PRBS), stored under "experiment".
 
     Returns
     -------
@@ -29,8 +37,11 @@ def write_report(result: IdentificationResult, out_dir: str | Path) -> list[Path
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    document = result.to_dict()
+    if experiment is not None:
+        document["experiment"] = dict(experiment)
     json_path = out_dir / "identification.json"
-    json_path.write_text(json.dumps(_finite_or_none(result.to_dict()), indent=2) + "\n")
+    json_path.write_text(json.dumps(_finite_or_none(document), indent=2) + "\n")
     plot_path = out_dir / "identification_validation.png"
     plot_validation(result, plot_path)
     return [json_path, plot_path]

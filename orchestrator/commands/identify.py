@@ -1,0 +1,164 @@
+"""`pamcosim identify`: PRBS experiment through the master, fit the models, compare them.
+
+Writes into --out: the run's ``results.csv`` / ``summary.json`` / plot, the raw record
+``identification_raw.csv`` (time, valve voltage, joint angle in deg), ``identification.json``
+and ``identification_validation.png``; with ``--emit strpp`` also ``strpp_initial.toml``
+(the best ARX as STR-PP initial parameters, for `pamcosim run --params`).
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from orchestrator.paths import fmu_dir
+
+#: file names inside --out
+RAW_CSV = "identification_raw.csv"
+STRPP_TOML = "strpp_initial.toml"
+
+
+def add_parser(sub):
+    from orchestrator.identification.compare import DEFAULT_METHODS, METHODS
+    from orchestrator.identification.experiment import PLANTS
+
+    p = sub.add_parser("identify", help="PRBS identification experiment; fit ARX, GA and neural "
+                                        "models; compare on the validation half")
+    p.add_argument("--plant", choices=sorted(PLANTS), help="plant FMU to excite")
+    p.add_argument("--joint", type=int, help="joint (link) to excite and identify")
+    p.add_argument("--data", type=Path, default=None, metavar="CSV",
+                   help=f"fit a saved raw record ({RAW_CSV}) instead of running the experiment")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/identify-PLANT-jointN)")
+    p.add_argument("--methods", nargs="+", choices=METHODS, default=list(DEFAULT_METHODS), metavar="METHOD",
+                   help=f"methods to fit (default: {' '.join(DEFAULT_METHODS)}; also: mga_lm)")
+    p.add_argument("--emit", choices=["strpp"], default=None,
+                   help=f"write the best ARX model as STR-PP initial parameters ({STRPP_TOML})")
+    p.add_argument("--strpp-instance", default="controller", help="STR-PP instance name (TOML table)")
+    p.add_argument("--duration", type=float, default=40.0,
+                   help="experiment length [s]; first half trains, second half validates")
+    p.add_argument("--seed", type=int, default=0, help="seed of the GA and of the network weights")
+    p.add_argument("--hidden-units", type=int, default=5, help="hidden neurons of the neural models")
+    p.add_argument("--ga-generations", type=int, default=100, help="generations of the modified GA")
+    p.add_argument("--nn-max-nfev", type=int, default=100, help="LM evaluations per neural training start")
+    p.add_argument("--set", dest="assignments", action="append", default=[], metavar="plant.PARAM=VALUE",
+                   help="override a plant parameter (repeatable)")
+    p.add_argument("--params", type=Path, action="append", default=[], metavar="FILE",
+                   help="TOML file with a [plant] table of parameters")
+    p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")
+    p.set_defaults(handler=run)
+
+
+class MethodProgress:
+    """One progress line per method on stderr: ``mga      [#####.....]  50/100 best F = ...``."""
+
+    def __init__(self, stream=None, width=30):
+        self.stream = stream if stream is not None else sys.stderr
+        self.width, self.method = width, None
+
+    def __call__(self, method, done, total, status):
+        if method != self.method:
+            self.close()
+            self.method = method
+        filled = int(self.width * done / total) if total else self.width
+        self.stream.write(f"\r{method:<8} [{'#' * filled}{'.' * (self.width - filled)}] "
+                          f"{done:>4}/{total} {status}")
+        self.stream.flush()
+
+    def close(self):
+        if self.method is not None:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.method = None
+
+
+def format_table(result) -> str:
+    """Results table in the layout of models.md E.6, best validation fit first."""
+    lines = [f"{'model':<10} {'val. sim. fit %':>16} {'val. 1-step RMSE deg':>21} {'OE fitness F (train)':>21}"]
+    for name in result.ranking:
+        m = result.metrics[name]
+        lines.append(f"{name:<10} {m['val_sim_fit_pct']:>16.1f} {m['val_one_step_rmse_deg']:>21.4g} "
+                     f"{m['train_sim_fitness']:>21.4g}")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from orchestrator.cli import CliError
+    from orchestrator.commands.run import ProgressBar, apply_overrides
+    from orchestrator.identification.compare import IdentificationSettings, identify
+    from orchestrator.identification.data import RawRecord
+    from orchestrator.identification.experiment import experiment_system, run_experiment
+    from orchestrator.identification.genetic import GaSettings
+    from orchestrator.identification.report import write_report, write_strpp_parameters
+    from orchestrator.slave import SlaveError
+    from orchestrator.system import ScenarioError
+
+    if not args.duration > 0:
+        raise CliError(f"--duration must be > 0 s, got {args.duration}")
+    for option, value in (("--hidden-units", args.hidden_units), ("--ga-generations", args.ga_generations),
+                          ("--nn-max-nfev", args.nn_max_nfev)):
+        if value < 1:
+            raise CliError(f"{option} must be >= 1, got {value}")
+    experiment = {"duration_s": args.duration}
+    if args.data is not None:
+        if args.plant or args.joint is not None:
+            raise CliError("--data fits a saved record: give either --data or --plant/--joint")
+        if not args.data.is_file():
+            raise CliError(f"--data: file not found: {args.data}")
+        out_dir = args.out or Path("runs") / f"identify-{args.data.stem}"
+        try:
+            record = RawRecord.load_csv(args.data)
+        except ValueError as error:
+            raise CliError(f"--data: {error}") from None
+        experiment["data"] = str(args.data)
+    else:
+        if args.plant is None or args.joint is None:
+            raise CliError("give --plant and --joint (or --data CSV)")
+        try:
+            system = experiment_system(args.plant, args.joint, duration=args.duration)
+        except ValueError as error:
+            raise CliError(str(error)) from None
+        apply_overrides(system, args.assignments, args.params)
+        out_dir = args.out or Path("runs") / system.name
+        bar = ProgressBar()
+        try:
+            record = run_experiment(system, out_dir, args.fmu_dir or fmu_dir(), progress=bar)
+        except (ScenarioError, SlaveError, RuntimeError) as error:
+            raise CliError(str(error)) from None
+        finally:
+            bar.close()
+        out_dir.mkdir(parents=True, exist_ok=True)
+        record.save_csv(out_dir / RAW_CSV)
+        experiment.update(plant=args.plant, joint=args.joint, fmu=system.components["plant"].fmu,
+                          plant_parameters=system.components["plant"].parameters,
+                          excitation=system.sources["valve_command"].settings, raw_csv=RAW_CSV)
+    half = args.duration / 2.0
+    settings = IdentificationSettings(ga=GaSettings(generations=args.ga_generations),
+                                      hidden_units=args.hidden_units, nn_max_nfev=args.nn_max_nfev,
+                                      seed=args.seed)
+    progress = MethodProgress()
+    try:
+        training, validation = record.deviations().split((0.0, half), (half, args.duration))
+        result = identify(training, validation, args.methods, settings, progress=progress)
+    except ValueError as error:
+        raise CliError(str(error)) from None
+    finally:
+        progress.close()
+    files = write_report(result, out_dir, experiment)
+    source = args.data or f"{args.plant} joint {args.joint}"
+    print(f"identified {source}: training {training.n_samples} samples (0-{half:g} s), "
+          f"validation {validation.n_samples} samples ({half:g}-{args.duration:g} s), "
+          f"Ts = {training.sample_time:g} s")
+    print(format_table(result))
+    if args.emit == "strpp":
+        try:
+            name, model = result.best_arx()
+        except ValueError as error:
+            raise CliError(f"--emit strpp: {error}; include an ARX method in --methods") from None
+        path = out_dir / STRPP_TOML
+        fit = result.metrics[name]["val_sim_fit_pct"]
+        write_strpp_parameters(model, path, instance=args.strpp_instance,
+                               comment=f"pamcosim identify: {name}, validation simulation fit {fit:.1f} %")
+        files.append(path)
+        print(f"STR-PP initial parameters ({name}): {path}")
+    for path in files:
+        print(f"wrote: {path}")
+    return 0

@@ -1,0 +1,98 @@
+"""`pamcosim identify`: PRBS experiment through the master and the link FMU, fit, report, emit."""
+from __future__ import annotations
+
+import json
+import tomllib
+
+import control
+import numpy as np
+import pytest
+
+from fmus.pam_plant.link_model import link_transfer_function
+from orchestrator.cli import main
+from orchestrator.identification.data import RawRecord
+from orchestrator.identification.experiment import PLANTS, experiment_system
+
+QUICK = ["--duration", "10", "--ga-generations", "5", "--nn-max-nfev", "3", "--hidden-units", "3"]
+
+
+@pytest.fixture
+def env_fmus(fmu_dir, monkeypatch):
+    monkeypatch.setenv("PAMCOSIM_FMU_DIR", str(fmu_dir))
+    return fmu_dir
+
+
+def run_cli(capsys, *argv):
+    code = main(list(argv))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_identify_link2_recovers_its_zoh_arx_and_emits_it_for_strpp(env_fmus, tmp_path, capsys):
+    out = tmp_path / "id"
+    code, stdout, _ = run_cli(capsys, "identify", "--plant", "link", "--joint", "2", "--out", str(out),
+                              "--emit", "strpp", "--strpp-instance", "strpp", *QUICK)
+    assert code == 0
+    for name in ("results.csv", "summary.json", "identification_raw.csv", "identification.json",
+                 "identification_validation.png", "strpp_initial.toml"):
+        assert (out / name).is_file(), name
+    document = json.loads((out / "identification.json").read_text())
+    assert set(document["models"]) == {"ls_arx", "oe_arx", "mga", "nnarx", "nnoe", "nnarmax"}
+    assert document["experiment"]["plant"] == "link" and document["experiment"]["joint"] == 2
+    assert document["experiment"]["plant_parameters"]["link"] == 2
+    # the noise-free link FMU integrates the TF exactly (ZOH), so the best ARX is its ZOH
+    zoh = control.sample_system(link_transfer_function(2), 0.01, "zoh")
+    den, num = zoh.den[0][0], zoh.num[0][0]
+    table = tomllib.loads((out / "strpp_initial.toml").read_text())["strpp"]
+    emitted = [table[f"initial_{k}"] for k in ("a1", "a2", "b1", "b2")]
+    assert np.abs(np.array(emitted) - np.r_[den[1:], num] / den[0]).max() <= 1e-8
+    # the raw record is the PRBS the master applied and the angle it recorded, in deg
+    raw = RawRecord.load_csv(out / "identification_raw.csv")
+    assert set(np.unique(raw.valve_voltage)) == {4.5, 5.5}
+    assert len(raw.time) == 1001 and raw.sample_time == pytest.approx(0.01)
+    assert "val. sim. fit %" in stdout and "ls_arx" in stdout
+
+
+def test_identify_refits_a_saved_record(env_fmus, tmp_path, capsys):
+    first = tmp_path / "first"
+    assert run_cli(capsys, "identify", "--plant", "link", "--joint", "1", "--out", str(first),
+                   "--methods", "ls_arx", *QUICK)[0] == 0
+    code, _, _ = run_cli(capsys, "identify", "--data", str(first / "identification_raw.csv"),
+                         "--out", str(tmp_path / "again"), "--methods", "ls_arx", *QUICK)
+    assert code == 0
+    before = json.loads((first / "identification.json").read_text())["models"]["ls_arx"]["theta"]
+    after = json.loads((tmp_path / "again" / "identification.json").read_text())["models"]["ls_arx"]["theta"]
+    assert after == before
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--plant", "link", "--joint", "3"], "plant link has joints (1, 2), got joint 3"),
+    (["--joint", "1"], "give --plant and --joint (or --data CSV)"),
+    (["--plant", "link", "--joint", "1", "--duration", "0"], "--duration must be > 0 s"),
+    (["--plant", "link", "--joint", "1", "--set", "plant.no_such=1"], "plant: unknown parameter 'no_such'"),
+    (["--plant", "antagonistic", "--joint", "1"], "run `pamcosim build`"),
+    (["--data", "missing.csv"], "--data: file not found: missing.csv"),
+])
+def test_bad_identify_input_gives_a_clear_error(env_fmus, tmp_path, capsys, argv, message):
+    code, _, err = run_cli(capsys, "identify", *QUICK, *argv, "--out", str(tmp_path / "r"))
+    assert code == 2
+    assert err.startswith("pamcosim: error: ") and message in err
+
+
+def test_identify_names_the_nan_row_of_a_saved_record(tmp_path, capsys):
+    time = 0.01 * np.arange(1000)
+    angle = np.sin(time)
+    angle[123] = np.nan
+    RawRecord(time, np.where(np.sin(7 * time) > 0, 5.5, 4.5), angle).save_csv(tmp_path / "raw.csv")
+    code, _, err = run_cli(capsys, "identify", "--data", str(tmp_path / "raw.csv"), "--out",
+                           str(tmp_path / "r"), "--methods", "ls_arx", *QUICK)
+    assert code == 2 and "column 'y'" in err and "row 123 (t = 1.23 s)" in err
+
+
+def test_antagonistic_experiment_excites_one_valve_and_holds_the_other_at_5_volt():
+    system = experiment_system("antagonistic", 2)
+    assert system.components["plant"].fmu == PLANTS["antagonistic"].fmu
+    assert sorted(system.connections) == [("valve_command", "plant.valve2_voltage"),
+                                          ("valve_hold", "plant.valve1_voltage")]
+    assert system.components["plant"].record == ["joint2_angle"]
+    assert np.all(system.sources["valve_hold"].evaluate(np.linspace(0, 40, 9)) == 5.0)
