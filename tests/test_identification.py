@@ -337,8 +337,8 @@ def test_strpp_parameter_file_round_trips_the_arx_coefficients(tmp_path):
     model = ArxModel.from_theta(link1_theta())
     write_strpp_parameters(model, tmp_path / "default.toml", comment="link 1 ZOH")
     assert tomllib.loads((tmp_path / "default.toml").read_text()) == {"controller": {
-        "initial_a1": model.a[0], "initial_a2": model.a[1],
-        "initial_b1": model.b[0], "initial_b2": model.b[1]}}
+        "a1_initial": model.a[0], "a2_initial": model.a[1],
+        "b1_initial": model.b[0], "b2_initial": model.b[1]}}
     names = {"a1": "theta_a1", "a2": "theta_a2", "b1": "theta_b1", "b2": "theta_b2"}
     write_strpp_parameters(model, tmp_path / "named.toml", instance="str pp.1", names=names)
     table = tomllib.loads((tmp_path / "named.toml").read_text())["str pp.1"]

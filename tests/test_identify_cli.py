@@ -12,6 +12,7 @@ from fmus.pam_plant.link_model import link_transfer_function
 from orchestrator.cli import main
 from orchestrator.identification.data import RawRecord
 from orchestrator.identification.experiment import PLANTS, experiment_system
+from orchestrator.identification.prbs import Prbs
 
 QUICK = ["--duration", "10", "--ga-generations", "5", "--nn-max-nfev", "3", "--hidden-units", "3"]
 
@@ -44,11 +45,11 @@ def test_identify_link2_recovers_its_zoh_arx_and_emits_it_for_strpp(env_fmus, tm
     zoh = control.sample_system(link_transfer_function(2), 0.01, "zoh")
     den, num = zoh.den[0][0], zoh.num[0][0]
     table = tomllib.loads((out / "strpp_initial.toml").read_text())["strpp"]
-    emitted = [table[f"initial_{k}"] for k in ("a1", "a2", "b1", "b2")]
+    emitted = [table[f"{k}_initial"] for k in ("a1", "a2", "b1", "b2")]
     assert np.abs(np.array(emitted) - np.r_[den[1:], num] / den[0]).max() <= 1e-8
     # the raw record is the PRBS the master applied and the angle it recorded, in deg
     raw = RawRecord.load_csv(out / "identification_raw.csv")
-    assert set(np.unique(raw.valve_voltage)) == {4.5, 5.5}
+    assert np.array_equal(raw.valve_voltage, Prbs().at(raw.time))   # SignalSource FMU = Prbs
     assert len(raw.time) == 1001 and raw.sample_time == pytest.approx(0.01)
     assert "val. sim. fit %" in stdout and "ls_arx" in stdout
 
@@ -92,7 +93,7 @@ def test_identify_names_the_nan_row_of_a_saved_record(tmp_path, capsys):
 def test_antagonistic_experiment_excites_one_valve_and_holds_the_other_at_5_volt():
     system = experiment_system("antagonistic", 2)
     assert system.components["plant"].fmu == PLANTS["antagonistic"].fmu
-    assert sorted(system.connections) == [("valve_command", "plant.valve2_voltage"),
-                                          ("valve_hold", "plant.valve1_voltage")]
+    assert sorted(system.connections) == [("valve_command.voltage", "plant.valve2_voltage"),
+                                          ("valve_hold.voltage", "plant.valve1_voltage")]
     assert system.components["plant"].record == ["joint2_angle"]
-    assert np.all(system.sources["valve_hold"].evaluate(np.linspace(0, 40, 9)) == 5.0)
+    assert system.components["valve_hold"].parameters == {"kind": "constant", "unit": "V", "value": 5.0}

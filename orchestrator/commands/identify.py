@@ -85,7 +85,7 @@ def run(args) -> int:
     from orchestrator.commands.run import ProgressBar, apply_overrides
     from orchestrator.identification.compare import IdentificationSettings, identify
     from orchestrator.identification.data import RawRecord
-    from orchestrator.identification.experiment import experiment_system, run_experiment
+    from orchestrator.identification.experiment import EXCITATION, experiment_system, run_experiment
     from orchestrator.identification.genetic import GaSettings
     from orchestrator.identification.report import write_report, write_strpp_parameters
     from orchestrator.slave import SlaveError
@@ -129,7 +129,7 @@ def run(args) -> int:
         record.save_csv(out_dir / RAW_CSV)
         experiment.update(plant=args.plant, joint=args.joint, fmu=system.components["plant"].fmu,
                           plant_parameters=system.components["plant"].parameters,
-                          excitation=system.sources["valve_command"].settings, raw_csv=RAW_CSV)
+                          excitation=system.components[EXCITATION].parameters, raw_csv=RAW_CSV)
     half = args.duration / 2.0
     settings = IdentificationSettings(ga=GaSettings(generations=args.ga_generations),
                                       hidden_units=args.hidden_units, nn_max_nfev=args.nn_max_nfev,

@@ -15,11 +15,9 @@ import numpy as np
 from orchestrator.identification.data import RawRecord
 from orchestrator.identification.prbs import Prbs
 from orchestrator.runner import run_system
-from orchestrator.slave import Signal
-from orchestrator.sources import Source
-from orchestrator.system import Component, System
+from orchestrator.system import System, parse_system
 
-#: name of the excitation source in the experiment's system (and in results.csv)
+#: name of the excitation source (a SignalSource FMU instance) in the experiment's system
 EXCITATION = "valve_command"
 #: name of the constant source holding the other valve at the operating point
 HOLD = "valve_hold"
@@ -97,27 +95,36 @@ def experiment_system(plant: str, joint: int, prbs: Prbs = Prbs(), duration: flo
     if not duration > 0.0:
         raise ValueError(f"duration must be > 0 s, got {duration}")
     prbs.samples_per_bit(sample_time)  # refuses a bit time that is not a whole number of samples
+    if len(prbs.taps) != 2:
+        raise ValueError(f"the SignalSource PRBS takes two taps, got {prbs.taps}")
     plant_parameters = dict(parameters or {})
     if wiring.joint_parameter:
         plant_parameters[wiring.joint_parameter] = joint
-    volt = Signal(EXCITATION, "V", "", "PRBS valve command of the excited joint")
-    sources = {EXCITATION: Source(EXCITATION, "prbs", volt, prbs.at,
-                                  {"low": prbs.low, "high": prbs.high, "bit_time": prbs.bit_time,
-                                   "register_bits": prbs.register_bits, "taps": list(prbs.taps)})}
-    connections = [(EXCITATION, f"plant.{wiring.valve(joint)}")]
+    n = prbs.register_bits
+    sources = {EXCITATION: {
+        "kind": "prbs", "unit": "V", "low": prbs.low, "high": prbs.high, "bit_time": prbs.bit_time,
+        "register_length": n, "tap_a": prbs.taps[0], "tap_b": prbs.taps[1],
+        # SignalSource's register seed, read MSB first, is the first n bits of its sequence
+        "seed": int("".join(str(int(b)) for b in prbs.bits()[:n]), 2),
+        "step": sample_time}}
+    connections = [[EXCITATION, f"plant.{wiring.valve(joint)}"]]
     held = sorted({wiring.valve(j) for j in wiring.joints} - {wiring.valve(joint)})
     if held:
-        hold = Signal(HOLD, "V", "", "valves of the joints not excited, at the operating point")
-        sources[HOLD] = Source(HOLD, "constant", hold, lambda t: np.full_like(t, operating_voltage),
-                               {"value": operating_voltage})
-        connections += [(HOLD, f"plant.{valve}") for valve in held]
-    components = {"plant": Component("plant", wiring.fmu, sample_time, plant_parameters,
-                                     [wiring.angle(joint)])}
-    plots = [{"file": "identification_experiment.png",
-              "title": f"identification experiment: {plant} joint {joint}",
-              "signals": [EXCITATION, f"plant.{wiring.angle(joint)}"]}]
-    return System(f"identify-{plant}-joint{joint}", f"PRBS identification experiment, {plant} joint {joint}",
-                  duration, "gauss-seidel", components, sources, connections, [], [], plots)
+        sources[HOLD] = {"kind": "constant", "unit": "V", "value": operating_voltage, "step": sample_time}
+        connections += [[HOLD, f"plant.{valve}"] for valve in held]
+    name = f"identify-{plant}-joint{joint}"
+    scenario = {
+        "description": f"PRBS identification experiment, {plant} joint {joint}",
+        "stop_time": float(duration),
+        "components": {"plant": {"fmu": wiring.fmu, "step": sample_time, "parameters": plant_parameters,
+                                 "record": [wiring.angle(joint)]}},
+        "sources": sources,
+        "connections": connections,
+        "plots": [{"file": "identification_experiment.png",
+                   "title": f"identification experiment: {plant} joint {joint}",
+                   "signals": [EXCITATION, f"plant.{wiring.angle(joint)}"]}],
+    }
+    return parse_system(scenario, name)
 
 
 def run_experiment(system: System, out_dir: Path, fmu_dir: Path,
@@ -131,4 +138,5 @@ def run_experiment(system: System, out_dir: Path, fmu_dir: Path,
     if not result.completed:
         raise RuntimeError(f"identification experiment {system.name}: {result.summary['status']}")
     (angle_ref,) = [f"plant.{name}" for name in system.components["plant"].record]
-    return RawRecord(result.time, result.signals[EXCITATION], np.degrees(result.signals[angle_ref]))
+    voltage = result.signals[system.canonical(EXCITATION)]
+    return RawRecord(result.time, voltage, np.degrees(result.signals[angle_ref]))

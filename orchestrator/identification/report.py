@@ -12,9 +12,10 @@ from matplotlib.figure import Figure
 from orchestrator.identification.arx import ArxModel
 from orchestrator.identification.compare import IdentificationResult
 
-#: default STR-PP parameter names for the initial ARX estimate (ARX coefficient -> FMU parameter)
-STRPP_PARAMETER_NAMES = {"a1": "initial_a1", "a2": "initial_a2",
-                         "b1": "initial_b1", "b2": "initial_b2"}
+#: STR-PP FMU parameters of the initial ARX estimate (ARX coefficient -> FMU parameter), as named
+#: by fmus/str_pp_controller/str_pp_controller_fmu.py (branch strpp)
+STRPP_PARAMETER_NAMES = {"a1": "a1_initial", "a2": "a2_initial",
+                         "b1": "b1_initial", "b2": "b2_initial"}
 
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
 
