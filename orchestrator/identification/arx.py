@@ -138,8 +138,7 @@ def arx_simulate(theta: np.ndarray, na: int, nb: int, nk: int,
     denominator = np.r_[1.0, theta[:na]]
     numerator = np.r_[np.zeros(nk), theta[na:]]
     # Past outputs and inputs, newest first, for the filter state at sample n0.
-    initial_state = lfiltic(numerator, denominator, y[n0 - 1::-1] if n0 else [],
-                            u[n0 - 1::-1] if n0 else [])
+    initial_state = lfiltic(numerator, denominator, y[n0 - 1::-1], u[n0 - 1::-1])
     with np.errstate(over="ignore", invalid="ignore"):
         response, _ = lfilter(numerator, denominator, u[n0:], zi=initial_state)
     return np.r_[y[:n0], response]
