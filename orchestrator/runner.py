@@ -186,14 +186,22 @@ def tracking_metrics(system: System, time_s: np.ndarray, signals: dict, units: d
         mask = time_s >= tracked.after - 1e-12
         r = signals[tracked.reference][mask] * factor
         y = signals[tracked.measured][mask] * factor
+        if tracked.overshoot_window:
+            t0, t1 = tracked.overshoot_window
+            in_window = (time_s >= t0 - 1e-12) & (time_s <= t1 + 1e-12)
+        else:
+            in_window = mask
         entry = {
             f"rmse_{unit}": metrics.rmse(r, y),
             f"max_abs_error_{unit}": metrics.max_abs_error(r, y),
-            "overshoot_pct": metrics.overshoot_pct(r, y),
+            "overshoot_pct": metrics.overshoot_pct(signals[tracked.reference][in_window] * factor,
+                                                   signals[tracked.measured][in_window] * factor),
             "window_s": [float(tracked.after), float(time_s[-1]) if time_s.size else None],
             "reference": tracked.reference,
             "measured": tracked.measured,
         }
+        if tracked.overshoot_window:
+            entry["overshoot_window_s"] = list(tracked.overshoot_window)
         sections.setdefault(tracked.group, {})[tracked.name] = entry
     for group in sections:
         sections[group]["note"] = "metrics over window_s of each entry (samples with t >= window start)"

@@ -27,6 +27,7 @@ A scenario is a TOML file (``orchestrator/scenarios/<name>.toml``), declarative 
     measured = "plant.joint_angle"
     control = ["controller.valve_voltage"]
     after = 2.0                 # metrics window starts here [s]
+    overshoot_window = [0.0, 10.0]  # optional: overshoot over the first rise and hold only
 
     [[plots]]                   # extra figures
     file = "estimates.png"
@@ -74,6 +75,7 @@ class Tracked:
     control: list = field(default_factory=list)
     after: float = 0.0
     group: str = "tracking"
+    overshoot_window: tuple | None = None  # [t0, t1] for overshoot_pct (default: the metrics window)
 
 
 @dataclass
@@ -175,9 +177,13 @@ def parse_system(data: Mapping, name: str, path: Path | None = None) -> System:
     for group in ("tracking", "pressure_tracking"):
         for tname, table in data.get(group, {}).items():
             twhere = f"{where}: {group}.{tname}"
+            window = table.get("overshoot_window")
+            if window is not None and not (isinstance(window, list) and len(window) == 2 and window[0] < window[1]):
+                raise ScenarioError(f"{twhere}: overshoot_window must be [t0, t1] with t0 < t1, got {window!r}")
             tracking.append(Tracked(tname, _require(table, "reference", twhere, str),
                                     _require(table, "measured", twhere, str), list(table.get("control", [])),
-                                    float(table.get("after", 0.0)), group))
+                                    float(table.get("after", 0.0)), group,
+                                    tuple(float(x) for x in window) if window else None))
     system = System(name, str(data.get("description", "")), stop_time, mode, components, sources,
                     connections, order, tracking, plots, path)
     _canonicalise(system)
