@@ -345,5 +345,7 @@ def test_strpp_parameter_file_round_trips_the_arx_coefficients(tmp_path):
     assert [table[names[k]] for k in ("a1", "a2", "b1", "b2")] == model.theta.tolist()
     with pytest.raises(ValueError, match="names must map"):
         write_strpp_parameters(model, tmp_path / "x.toml", names={"a1": "p"})
+    with pytest.raises(ValueError, match="given once each"):
+        write_strpp_parameters(model, tmp_path / "x.toml", instance=["c", "c"])
     with pytest.raises(ValueError, match="na = nb = 2"):
         write_strpp_parameters(ArxModel((0.5,), (1.0,)), tmp_path / "x.toml")

@@ -97,3 +97,18 @@ def test_antagonistic_experiment_excites_one_valve_and_holds_the_other_at_5_volt
                                           ("valve_hold.voltage", "plant.valve1_voltage")]
     assert system.components["plant"].record == ["joint2_angle"]
     assert system.components["valve_hold"].parameters == {"kind": "constant", "unit": "V", "value": 5.0}
+
+
+def test_emitted_strpp_parameters_start_the_strpp_scenario(env_fmus, tmp_path, capsys):
+    identified = tmp_path / "id"
+    assert run_cli(capsys, "identify", "--plant", "link", "--joint", "1", "--out", str(identified),
+                   "--methods", "ls_arx", "oe_arx", "--emit", "strpp", "--strpp-instance", "controller_ramp",
+                   "--strpp-instance", "controller_sine", *QUICK)[0] == 0
+    emitted = tomllib.loads((identified / "strpp_initial.toml").read_text())
+    code, _, err = run_cli(capsys, "run", "strpp-link1", "--params", str(identified / "strpp_initial.toml"),
+                           "--out", str(tmp_path / "run"), "--stop-time", "0.5", "--no-plots")
+    assert code == 0, err
+    parameters = json.loads((tmp_path / "run" / "summary.json").read_text())["parameters"]
+    for instance in ("controller_ramp", "controller_sine"):
+        for name, value in emitted[instance].items():
+            assert parameters[instance][name] == value

@@ -32,7 +32,8 @@ def add_parser(sub):
                    help=f"methods to fit (default: {' '.join(DEFAULT_METHODS)}; also: mga_lm)")
     p.add_argument("--emit", choices=["strpp"], default=None,
                    help=f"write the best ARX model as STR-PP initial parameters ({STRPP_TOML})")
-    p.add_argument("--strpp-instance", default="controller", help="STR-PP instance name (TOML table)")
+    p.add_argument("--strpp-instance", action="append", default=None, metavar="NAME",
+                   help="STR-PP instance name, a TOML table (repeatable; default: controller)")
     p.add_argument("--duration", type=float, default=40.0,
                    help="experiment length [s]; first half trains, second half validates")
     p.add_argument("--seed", type=int, default=0, help="seed of the GA and of the network weights")
@@ -155,7 +156,7 @@ def run(args) -> int:
             raise CliError(f"--emit strpp: {error}; include an ARX method in --methods") from None
         path = out_dir / STRPP_TOML
         fit = result.metrics[name]["val_sim_fit_pct"]
-        write_strpp_parameters(model, path, instance=args.strpp_instance,
+        write_strpp_parameters(model, path, instance=args.strpp_instance or ["controller"],
                                comment=f"pamcosim identify: {name}, validation simulation fit {fit:.1f} %")
         files.append(path)
         print(f"STR-PP initial parameters ({name}): {path}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from matplotlib.figure import Figure
@@ -66,7 +66,8 @@ def plot_validation(result: IdentificationResult, path: str | Path) -> None:
     figure.savefig(path, dpi=110)
 
 
-def write_strpp_parameters(model: ArxModel, path: str | Path, instance: str = "controller",
+def write_strpp_parameters(model: ArxModel, path: str | Path,
+                           instance: str | Sequence[str] = "controller",
                            names: Mapping[str, str] = STRPP_PARAMETER_NAMES,
                            comment: str = "") -> None:
     """Write the ARX estimate as STR-PP initial parameters in a TOML table.
@@ -77,8 +78,8 @@ def write_strpp_parameters(model: ArxModel, path: str | Path, instance: str = "c
         An na = nb = 2, nk = 1 model (the STR-PP plant model, models.md A.1).
     path : str or pathlib.Path
         TOML file to write.
-    instance : str
-        Table name: the controller's instance name in the scenario.
+    instance : str or sequence of str
+        Table name(s): the controller instance name(s) in the scenario; each gets the same values.
     names : mapping
         ARX coefficient ('a1', 'a2', 'b1', 'b2') -> FMU parameter name.
     comment : str
@@ -89,10 +90,14 @@ def write_strpp_parameters(model: ArxModel, path: str | Path, instance: str = "c
                          f"na = {model.na}, nb = {model.nb}, nk = {model.nk}")
     if set(names) != set(STRPP_PARAMETER_NAMES):
         raise ValueError(f"names must map exactly {sorted(STRPP_PARAMETER_NAMES)}, got {sorted(names)}")
+    instances = [instance] if isinstance(instance, str) else list(instance)
+    if not instances or len(set(instances)) != len(instances):
+        raise ValueError(f"instance names must be given once each, got {instances}")
     values = dict(zip(("a1", "a2", "b1", "b2"), model.theta.tolist()))
     lines = [f"# {line}" for line in comment.splitlines()]
-    lines.append(f"[{_toml_key(instance)}]")
-    lines += [f"{_toml_key(names[k])} = {values[k]!r}" for k in ("a1", "a2", "b1", "b2")]
+    for name in instances:
+        lines.append(f"[{_toml_key(name)}]")
+        lines += [f"{_toml_key(names[k])} = {values[k]!r}" for k in ("a1", "a2", "b1", "b2")]
     Path(path).write_text("\n".join(lines) + "\n")
 
 
