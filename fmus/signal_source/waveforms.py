@@ -24,6 +24,9 @@ import math
 from pathlib import Path
 from typing import Mapping
 
+import numpy as np
+from scipy.signal import max_len_seq
+
 #: setting unit -> (SI unit, factor to SI)
 UNIT_TO_SI = {
     "deg": ("rad", math.pi / 180.0),
@@ -52,32 +55,28 @@ INTEGER_SETTINGS = {"register_length", "tap_a", "tap_b", "seed"}
 
 
 def maximum_length_sequence(n_bits: int, register_length: int = 9, taps=(9, 5), seed: int = 1) -> list:
-    """Bits (0/1) of a Fibonacci LFSR maximum-length sequence.
+    """Bits (0/1) of a maximum-length sequence (scipy.signal.max_len_seq), repeated to `n_bits`.
 
     Parameters
     ----------
     n_bits : int
         Number of bits to return.
     register_length : int
-        Shift register length m; the period is 2^m - 1 for primitive taps (9, 5: x^9 + x^5 + 1).
+        Shift register length m; the period is 2^m - 1 (primitive taps (9, 5): x^9 + x^5 + 1).
     taps : sequence of int
-        Feedback taps (1-based).
+        Feedback stages counted from 1, including m: (9, 5) means s[k] = s[k-9] xor s[k-5].
     seed : int
-        Non-zero initial register content.
+        Non-zero initial register; its m bits, most significant first, are the first bits
+        of the sequence.
     """
-    if not 0 < seed < 2 ** register_length:
-        raise ValueError(f"prbs seed must be in 1..{2 ** register_length - 1}, got {seed}")
-    if any(not 1 <= t <= register_length for t in taps):
-        raise ValueError(f"prbs taps {tuple(taps)} must lie in 1..{register_length}")
-    state = [(seed >> i) & 1 for i in range(register_length)]
-    bits = []
-    for _ in range(n_bits):
-        bits.append(state[-1])
-        feedback = 0
-        for t in taps:
-            feedback ^= state[t - 1]
-        state = [feedback] + state[:-1]
-    return bits
+    m = register_length
+    if not 0 < seed < 2 ** m:
+        raise ValueError(f"prbs seed must be in 1..{2 ** m - 1}, got {seed}")
+    if m not in taps or any(not 1 <= t <= m for t in taps):
+        raise ValueError(f"prbs taps {tuple(taps)} must include {m} and lie in 1..{m}")
+    state = np.array([(seed >> (m - 1 - i)) & 1 for i in range(m)], dtype=np.int8)
+    period, _ = max_len_seq(m, state=state, taps=[m - t for t in taps if t != m])
+    return np.resize(period, n_bits).tolist()
 
 
 class Waveform:
