@@ -1,8 +1,10 @@
 """Build pythonfmu FMUs from the catalog in `fmus.catalog` (used by `pamcosim build`)."""
 from __future__ import annotations
 
+import html
 import shutil
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
@@ -29,17 +31,64 @@ def stage_package(source: FmuSource, stage: Path) -> Path:
 
 
 def build_fmu(source: FmuSource, dest_dir: Path) -> Path:
-    """Build one FMU into `dest_dir` and return its path."""
+    """Build one FMU into `dest_dir` (with ``documentation/index.html``) and return its path."""
     from pythonfmu.builder import FmuBuilder
 
     dest_dir.mkdir(parents=True, exist_ok=True)
-    doc = source.script_path.parent / "documentation" / source.model_name
     with tempfile.TemporaryDirectory(prefix="pamcosim_build_") as tmp:
         package = stage_package(source, Path(tmp))
-        path = FmuBuilder.build_FMU(
+        path = Path(FmuBuilder.build_FMU(
             source.script_path, dest=dest_dir / f"{source.model_name}.fmu", project_files=[package],
-            documentation_folder=doc if doc.is_dir() else None, **BUILD_OPTIONS)
-    return Path(path)
+            **BUILD_OPTIONS))
+    add_documentation(path, source.script_path.parent / "documentation" / f"{source.model_name}.html")
+    return path
+
+
+def documentation_html(fmu_path: Path, narrative: str) -> str:
+    """``documentation/index.html``: the narrative (what it models, equations, sources) and a
+    table of every variable with causality, variability, type, unit, start and meaning."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu_path))
+    e = html.escape
+    rows = []
+    for v in md.modelVariables:
+        unit = v.unit or ""
+        if v.displayUnit and v.displayUnit != unit:
+            unit += f" (display {v.displayUnit})"
+        rows.append(f"<tr><td><code>{e(v.name)}</code></td><td>{e(v.causality or '')}</td>"
+                    f"<td>{e(v.variability or '')}</td><td>{e(v.type)}</td><td>{e(unit)}</td>"
+                    f"<td>{e('' if v.start is None else str(v.start))}</td><td>{e(v.description or '')}</td></tr>")
+    experiment = md.defaultExperiment
+    default = (f"<p>Default experiment: start {experiment.startTime} s, stop {experiment.stopTime} s, "
+               f"step {experiment.stepSize} s.</p>") if experiment else ""
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{e(md.modelName)}</title>
+<style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:2px 6px;vertical-align:top}}code{{white-space:nowrap}}</style></head>
+<body><h1>{e(md.modelName)}</h1>
+<p>{e(md.description or '')}</p>
+{narrative}
+<h2>Interface</h2>
+<p>FMI 2.0 co-simulation, built by pam-cosim with pythonfmu {e(md.generationTool or '')}. Every Real is SI
+on the wire; display units are declared in the model description. The FMU needs a Python 3.11
+environment with numpy, scipy and python-control (see the project README for non-Python hosts).
+Invalid parameters are logged as errors at initialisation and every step is then refused with
+fmi2Discard; a non-finite input refuses the step without changing the state.</p>
+{default}
+<table><tr><th>name</th><th>causality</th><th>variability</th><th>type</th><th>unit</th><th>start</th>
+<th>meaning</th></tr>
+{chr(10).join(rows)}
+</table></body></html>
+"""
+
+
+def add_documentation(fmu_path: Path, narrative_file: Path) -> None:
+    """Append ``documentation/index.html`` to a built FMU."""
+    narrative = narrative_file.read_text() if narrative_file.is_file() else ""
+    page = documentation_html(fmu_path, narrative)
+    with zipfile.ZipFile(fmu_path, "a", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("documentation/index.html", page)
 
 
 def check_unique_scripts(sources: Sequence[FmuSource]) -> None:

@@ -13,7 +13,7 @@ DEFAULT_SCENARIO = "link-prbs"
 
 def add_parser(sub):
     p = sub.add_parser("run", help="run a scenario (default: %s)" % DEFAULT_SCENARIO)
-    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name or .toml file")
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name, .toml or .ssp file")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/SCENARIO)")
     p.add_argument("--stop-time", type=float, default=None, help="override the stop time [s]")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
@@ -98,8 +98,10 @@ def run(args) -> int:
     from orchestrator.slave import SlaveError
     from orchestrator.system import ScenarioError, load_scenario
 
+    from orchestrator.ssp import read_ssp, remove_extraction
+
     try:
-        system = load_scenario(args.scenario)
+        system = read_ssp(Path(args.scenario)) if args.scenario.endswith(".ssp") else load_scenario(args.scenario)
     except ScenarioError as error:
         raise CliError(str(error)) from None
     apply_overrides(system, args.assignments, args.params)
@@ -114,6 +116,7 @@ def run(args) -> int:
         raise CliError(str(error)) from None
     finally:
         bar.close()
+        remove_extraction(system)
     print_summary(result.summary, out_dir)
     for figure in result.figures:
         print(f"plot: {figure}")
