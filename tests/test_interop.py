@@ -54,10 +54,10 @@ def test_libcosim_matches_our_jacobi_master(fmu_dir, name):
     pytest.importorskip("libcosimpy")
     from orchestrator.crosscheck import crosscheck
 
-    report = crosscheck(load_scenario(name), fmu_dir, stop_time=2.0)
-    # link 1's STR-PP design has cond(M) = 2.8e6 (models.md A.5): last-bit differences in the
-    # time values the two masters pass to doStep are amplified to ~1e-11; the bound is 1e-9
+    report = crosscheck(load_scenario(name), fmu_dir, stop_time=5.0)
+    # bound of the issue: 1e-9 relative in the matching (Jacobi) mode; measured: 0
     assert report["max_relative_deviation"] <= 1e-9, report
+    assert report["steps"] == 500
 
 
 def test_archive_with_parent_member_is_refused_before_extraction(fmu_dir, tmp_path):

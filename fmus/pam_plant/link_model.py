@@ -87,9 +87,11 @@ class _ZohCache:
         self._cache: dict = {}
 
     def matrices(self, dt: float):
-        key = round(dt, 12)  # float drift of segment lengths must not defeat the cache (1 ps resolution)
+        # Step lengths are quantised to 1 ps and discretised at the quantised value: the last-bit
+        # drift of t + h - t between masters (or between segments) then gives identical matrices.
+        key = round(dt, 12)
         if key not in self._cache:
-            discrete = control.sample_system(self.system, dt, "zoh")
+            discrete = control.sample_system(self.system, key, "zoh")
             self._cache[key] = (np.asarray(discrete.A, float), np.asarray(discrete.B, float)[:, 0])
         return self._cache[key]
 

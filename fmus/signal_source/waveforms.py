@@ -143,8 +143,11 @@ class Waveform:
                 raise ValueError(f"interpolation must be 'linear' or 'hold', got {s['interpolation']!r}")
 
     def value(self, t: float) -> float:
-        """The waveform at time `t` [s], in SI units."""
-        return self._to_si * self._in_unit(t)
+        """The waveform at time `t` [s], in SI units.
+
+        `t` is first rounded to 1 ps: masters whose time arithmetic differs in the last bit
+        (k·h against an integer nanosecond clock) then see identical references."""
+        return self._to_si * self._in_unit(round(t, 12))
 
     def _in_unit(self, t: float) -> float:
         s, kind = self.settings, self.kind
