@@ -199,6 +199,17 @@ class FmuSlave(Slave):
         return (self._component, self._set_real, self._in_vr, self._n_in, self._in_buf, self._do_step,
                 self._get_real, self._out_vr, self._n_out, self._out_buf)
 
+    def bind_outputs(self, view: np.ndarray) -> None:
+        """Let fmi2GetReal write straight into `view` (a contiguous float64 slice of the
+        master's value vector, one element per output), so outputs need no copy."""
+        if view.shape != (self._n_out,) or view.dtype != np.float64 or not view.flags.c_contiguous:
+            raise ValueError(f"{self.name}: output view must be {self._n_out} contiguous float64 values")
+        if self._n_out:
+            view[:] = self.output_values
+            self._out_buf = view.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+            self._out_owner = view  # keeps the memory alive
+        self.output_values = view
+
     def raise_status(self, function: str, status: int, current_time: float | None = None) -> None:
         """Raise the `SlaveError` for a failed raw call (status > fmi2Warning)."""
         message = self.last_error() or "no message logged"

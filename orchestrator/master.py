@@ -21,8 +21,10 @@ Components without connected inputs (reference sources) are stepped last: an FMU
 output after doStep(t, h) belongs to t + h, so stepping a source last lets its consumers
 sample the reference at their step's start time t, in both modes.
 
-The hot loop allocates nothing: outputs live in one preallocated vector, each slave's
-inputs are gathered with ``np.take(..., out=)`` straight into the FMU's ctypes buffer.
+The hot loop allocates nothing: outputs live in one preallocated vector that each FMU's
+fmi2GetReal writes into directly; each slave's inputs are gathered with
+``ndarray.take(..., out=)`` straight into the FMU's ctypes input buffer. In Jacobi mode the
+inputs are gathered from a copy of the vector taken at the start of the macro step.
 """
 from __future__ import annotations
 
@@ -154,6 +156,9 @@ class Master:
         for k, (port_i, slot, start) in enumerate(constants):
             self.ports[port_i].input_index[slot] = position + k
             self.values[position + k] = start
+        for port in self.ports:  # FMUs write their outputs straight into the value vector
+            if isinstance(port.slave, FmuSlave):
+                port.slave.bind_outputs(self.values[port.output_start:port.output_stop])
         self._previous = np.empty_like(self.values)
         missing = [r for r in recorded if r not in index]
         if missing:
@@ -180,8 +185,7 @@ class Master:
             slave = port.slave
             fast = isinstance(slave, FmuSlave)
             plan.append((port.every, port.every * h, port.input_index, port.output_start, port.output_stop, slave,
-                         slave.input_values if fast else None, slave.output_values if fast else None,
-                         slave.raw_calls() if fast else None))
+                         slave.input_values if fast else None, slave.raw_calls() if fast else None))
             values[port.output_start:port.output_stop] = slave.get_outputs()
         row_index = self.record_index
         status, t = "completed", start_time
@@ -208,10 +212,10 @@ class Master:
                     inputs_from = previous
                 else:
                     inputs_from = values
-                for every, step, index, start, stop, slave, in_view, out_view, raw in plan:
+                for every, step, index, start, stop, slave, in_view, raw in plan:
                     if k % every:
                         continue
-                    if raw is not None:
+                    if raw is not None:  # an FMU: raw calls; fmi2GetReal writes into `values`
                         comp, set_real, in_vr, n_in, in_buf, do_step, get_real, out_vr, n_out, out_buf = raw
                         inputs_from.take(index, out=in_view)
                         if n_in and (status_code := set_real(comp, in_vr, n_in, in_buf)) > 1:
@@ -220,17 +224,10 @@ class Master:
                             slave.raise_status("doStep", status_code, t)
                         if n_out and (status_code := get_real(comp, out_vr, n_out, out_buf)) > 1:
                             slave.raise_status("fmi2GetReal", status_code, t)
-                        if not jacobi:
-                            values[start:stop] = out_view
                     else:
                         slave.set_inputs(inputs_from[index])
                         slave.do_step(t, step)
-                        if not jacobi:
-                            values[start:stop] = slave.get_outputs()
-                if jacobi:
-                    for every, step, index, start, stop, slave, in_view, out_view, raw in plan:
-                        if k % every == 0:
-                            values[start:stop] = out_view if raw is not None else slave.get_outputs()
+                        values[start:stop] = slave.get_outputs()
                 t = grid[k + 1]
                 if fill == block_rows:
                     recorder.write_block(fill)
