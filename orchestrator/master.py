@@ -1,0 +1,257 @@
+"""The co-simulation master: fixed-step, multi-rate, Gauss-Seidel or Jacobi.
+
+Time grid: the macro step h is the greatest common step of all slaves; a slave with
+step n·h is stepped at every n-th macro step (at start times that are multiples of its
+step) and its outputs are held in between.
+
+Per macro step from t to t + h:
+
+- **Gauss-Seidel** (default): the due slaves are stepped one after the other in the
+  system's order; each reads the newest outputs, so a slave after another in a loop sees
+  that slave's output at t + h (no extra delay).
+- **Jacobi**: every due slave reads the outputs as they were at t, then all step. In a
+  feedback loop this adds one macro step of delay on the connections that Gauss-Seidel
+  feeds forward (the test of the link model under a P controller checks this exactly).
+
+Order for Gauss-Seidel: topological order of the connection graph; in a feedback loop,
+the scenario's ``order`` (or, without one, the order in which components are declared)
+decides. Controllers should come before the plants they drive: a controller stepping
+over [t, t + h] reads y(t) and its command is applied by the plant over the same step.
+Components without connected inputs (reference sources) are stepped last: an FMU's
+output after doStep(t, h) belongs to t + h, so stepping a source last lets its consumers
+sample the reference at their step's start time t, in both modes.
+
+The hot loop allocates nothing: outputs live in one preallocated vector that each FMU's
+fmi2GetReal writes into directly; each slave's inputs are gathered with
+``ndarray.take(..., out=)`` straight into the FMU's ctypes input buffer. In Jacobi mode the
+inputs are gathered from a copy of the vector taken at the start of the macro step.
+"""
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable, Mapping, Optional
+
+import numpy as np
+
+from orchestrator.fmu_slave import FmuSlave
+from orchestrator.recorder import Recorder
+from orchestrator.slave import Signal, Slave, SlaveError
+from orchestrator.system import ScenarioError, System
+
+
+def common_step(steps) -> float:
+    """Largest h such that every step is an integer multiple of h (within 1e-9 relative)."""
+    h = min(steps)
+    for divisor in range(1, 1001):
+        candidate = h / divisor
+        if all(abs(s / candidate - round(s / candidate)) < 1e-9 * (s / candidate) + 1e-12 for s in steps):
+            return candidate
+    raise ScenarioError(f"communication steps {sorted(set(steps))} have no common macro step")
+
+
+def gauss_seidel_order(system: System) -> list[str]:
+    """Topological order of the components; cycles broken by `system.order` / declaration order."""
+    names = list(system.components)
+    fed = {system.signal_owner(dst)[0] for _, dst in system.connections}
+    free = [n for n in names if n not in fed]
+    names = [n for n in names if n in fed]
+    priority = {n: i for i, n in enumerate(system.order + [n for n in names if n not in system.order])}
+    edges = {n: set() for n in names}
+    for src, dst in system.connections:
+        s_owner, d_owner = system.signal_owner(src)[0], system.signal_owner(dst)[0]
+        if s_owner in edges and s_owner != d_owner:
+            edges[s_owner].add(d_owner)
+    indegree = {n: 0 for n in names}
+    for n in names:
+        for m in edges[n]:
+            indegree[m] += 1
+    remaining, order = set(names), []
+    while remaining:
+        ready = [n for n in remaining if indegree[n] == 0]
+        pick = min(ready or remaining, key=priority.__getitem__)
+        order.append(pick)
+        remaining.discard(pick)
+        for m in edges[pick]:
+            indegree[m] -= 1
+    return order + free
+
+
+@dataclass
+class _Port:
+    """A slave wired into the master: where its inputs come from, where its outputs go."""
+
+    slave: Slave
+    every: int                 # stepped every `every` macro steps
+    input_index: np.ndarray    # indices into the master's value vector
+    output_start: int
+    output_stop: int
+
+
+class Master:
+    """Run a `System` whose slaves are given (FMUs, HIL rigs) on a fixed time grid.
+
+    Parameters
+    ----------
+    system : System
+    slaves : mapping of component name -> Slave (already `setup`)
+    recorded : list of str
+        Signal references ("inst.signal" or source name) to record, in column order.
+    pacer : object with ``wait_next()`` and ``summary()``, optional
+        Real-time pacing (one call per macro step).
+    progress : callable(t, stop_time), optional
+    """
+
+    def __init__(self, system: System, slaves: Mapping[str, Slave], recorded: list[str],
+                 pacer=None, progress: Optional[Callable[[float, float], None]] = None):
+        self.system = system
+        self.slaves = dict(slaves)
+        self.pacer = pacer
+        self.progress = progress
+        steps = [s.step_size for s in self.slaves.values()]
+        self.macro_step = common_step(steps)
+        # value vector: [outputs of each slave..., start values of unconnected inputs...]
+        index: dict[str, int] = {}
+        signals: dict[str, Signal] = {}
+        position = 0
+        spans = {}
+        for name, slave in self.slaves.items():
+            spans[name] = (position, position + len(slave.outputs))
+            for signal in slave.outputs:
+                index[f"{name}.{signal.name}"] = position
+                signals[f"{name}.{signal.name}"] = signal
+                position += 1
+        feeds = dict((dst, src) for src, dst in system.connections)
+        constants = []
+        self.ports: list[_Port] = []
+        order = gauss_seidel_order(system)
+        for name in order:
+            slave = self.slaves[name]
+            declared = {s.name: s for s in slave.inputs}
+            for dst, src in feeds.items():
+                owner, sig = dst.partition(".")[::2]
+                if owner == name and sig not in declared:
+                    raise ScenarioError(f"{system.name}: {dst} is not an input of {name} "
+                                        f"(inputs: {', '.join(declared)})")
+            gather = []
+            for signal in slave.inputs:
+                ref = f"{name}.{signal.name}"
+                if ref in feeds:
+                    src = feeds[ref]
+                    if src not in index:
+                        raise ScenarioError(f"{system.name}: {src} (connected to {ref}) is not an output")
+                    if signals[src].unit != signal.unit:
+                        raise ScenarioError(f"{system.name}: unit mismatch {src} [{signals[src].unit}] -> "
+                                            f"{ref} [{signal.unit}]")
+                    gather.append(index[src])
+                else:
+                    gather.append(len(constants))  # resolved below
+                    constants.append((len(self.ports), len(gather) - 1, signal.start))
+            every = int(round(slave.step_size / self.macro_step))
+            self.ports.append(_Port(slave, every, np.array(gather, dtype=np.intp), *spans[name]))
+        self.values = np.zeros(position + len(constants))
+        for k, (port_i, slot, start) in enumerate(constants):
+            self.ports[port_i].input_index[slot] = position + k
+            self.values[position + k] = start
+        for port in self.ports:  # FMUs write their outputs straight into the value vector
+            if isinstance(port.slave, FmuSlave):
+                port.slave.bind_outputs(self.values[port.output_start:port.output_stop])
+        self._previous = np.empty_like(self.values)
+        missing = [r for r in recorded if r not in index]
+        if missing:
+            raise ScenarioError(f"{system.name}: cannot record {', '.join(missing)}: not an output")
+        self.recorded_signals = [Signal(r, signals[r].unit, signals[r].display_unit, signals[r].description,
+                                        0.0, signals[r].display_factor) for r in recorded]
+        self.record_index = np.array([index[r] for r in recorded], dtype=np.intp)
+
+    def run(self, stop_time: float, recorder: Recorder, start_time: float = 0.0) -> dict:
+        """Step from `start_time` to `stop_time` [s], recording every macro step.
+
+        Returns a dict with ``status`` ("completed", "interrupted at t = ...", or
+        "error at t = ...: message"), ``end_time_s`` and ``wall_time_s``. Never raises for
+        a slave error or Ctrl-C: the caller writes the summary either way.
+        """
+        h = self.macro_step
+        n_steps = int(round((stop_time - start_time) / h))
+        grid = start_time + h * np.arange(n_steps + 1)
+        values, previous = self.values, self._previous
+        jacobi = self.system.mode == "jacobi"
+        # per slave, everything the loop touches, bound once (no attribute lookups per step)
+        plan = []
+        for port in self.ports:
+            slave = port.slave
+            fast = isinstance(slave, FmuSlave)
+            plan.append((port.every, port.every * h, port.input_index, port.output_start, port.output_stop, slave,
+                         slave.input_values if fast else None, slave.raw_calls() if fast else None))
+            values[port.output_start:port.output_stop] = slave.get_outputs()
+        row_index = self.record_index
+        status, t = "completed", start_time
+        # Ctrl-C must not land inside an FMU call (a Python FMU would turn it into fmi2Fatal):
+        # the handler only asks the loop to stop at the next macro step.
+        stop_requested = []
+        previous_handler = None
+        if threading.current_thread() is threading.main_thread():
+            previous_handler = signal.signal(signal.SIGINT, lambda *_: stop_requested.append(True))
+        wall_start = time.perf_counter()
+        next_progress = wall_start + 1.0
+        pacer, progress = self.pacer, self.progress
+        block_time, row_values, block_rows = recorder.block_time, recorder.row_values, len(recorder.row_values)
+        block_time[0] = t
+        values.take(row_index, out=row_values[0])
+        fill = 1
+        try:
+            for k in range(n_steps):
+                t = grid[k]
+                if stop_requested:
+                    raise KeyboardInterrupt
+                if jacobi:
+                    np.copyto(previous, values)
+                    inputs_from = previous
+                else:
+                    inputs_from = values
+                for every, step, index, start, stop, slave, in_view, raw in plan:
+                    if k % every:
+                        continue
+                    if raw is not None:  # an FMU: raw calls; fmi2GetReal writes into `values`
+                        comp, set_real, in_vr, n_in, in_buf, do_step, get_real, out_vr, n_out, out_buf = raw
+                        inputs_from.take(index, out=in_view)
+                        if n_in and (status_code := set_real(comp, in_vr, n_in, in_buf)) > 1:
+                            slave.raise_status("fmi2SetReal", status_code, t)
+                        if (status_code := do_step(comp, t, step, 1)) > 1:
+                            slave.raise_status("doStep", status_code, t)
+                        if n_out and (status_code := get_real(comp, out_vr, n_out, out_buf)) > 1:
+                            slave.raise_status("fmi2GetReal", status_code, t)
+                    else:
+                        slave.set_inputs(inputs_from[index])
+                        slave.do_step(t, step)
+                        values[start:stop] = slave.get_outputs()
+                t = grid[k + 1]
+                if fill == block_rows:
+                    recorder.write_block(fill)
+                    fill = 0
+                block_time[fill] = t
+                values.take(row_index, out=row_values[fill])
+                fill += 1
+                if pacer is not None:
+                    pacer.wait_next()
+                if progress is not None and k % 64 == 0:
+                    now = time.perf_counter()
+                    if now >= next_progress:
+                        progress(t, stop_time)
+                        next_progress = now + 0.2
+        except KeyboardInterrupt:
+            status = f"interrupted at t = {t:.6g} s"
+        except (SlaveError, ScenarioError, OSError, ValueError) as error:
+            status = f"error at t = {t:.6g} s: {error}"
+        finally:
+            recorder.write_block(fill)
+            if previous_handler is not None:
+                signal.signal(signal.SIGINT, previous_handler)
+        wall = time.perf_counter() - wall_start
+        if self.progress is not None and wall > 1.0:
+            self.progress(t, stop_time)
+        return {"status": status, "end_time_s": float(t), "wall_time_s": wall,
+                "real_time_factor": (t - start_time) / wall if wall > 0 else math.inf}
