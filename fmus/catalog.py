@@ -38,6 +38,8 @@ class FmuSource:
 
 CATALOG = (
     FmuSource("PamLinkModel", "pam_plant/pam_link_model_fmu.py", ("pam_plant",)),
+    FmuSource("PamAntagonisticArm", "pam_plant/pam_antagonistic_arm_fmu.py", ("pam_plant",)),
+    FmuSource("PamSpringGearArm", "pam_plant/pam_spring_gear_arm_fmu.py", ("pam_plant",)),
     FmuSource("SignalSource", "signal_source/signal_source_fmu.py", ("signal_source",)),
     FmuSource("StrPpController", "str_pp_controller/str_pp_controller_fmu.py", ("str_pp_controller",)),
 )

@@ -45,6 +45,17 @@ UNITS: Dict[str, tuple] = {
     "m3": ({"m": 3}, [("ml", 1e6)]),
     "kg": ({"kg": 1}, []),
     "1": ({}, [("%", 100.0)]),
+    # physical parameters of the PAM plants
+    "m2": ({"m": 2}, []),
+    "m/s": ({"m": 1, "s": -1}, []),
+    "m/s2": ({"m": 1, "s": -2}, []),
+    "kg.m2": ({"kg": 1, "m": 2}, []),
+    "N/m": ({"kg": 1, "s": -2}, []),
+    "N.s/m": ({"kg": 1, "s": -1}, []),
+    "N.m/rad": ({"kg": 1, "m": 2, "s": -2, "rad": -1}, []),
+    "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, []),
+    "m3/(s.Pa)": ({"kg": -1, "m": 4, "s": 1}, []),      # ISO 6358 sonic conductance
+    "N/bar": ({"m": 2, "factor": 1e-5}, []),            # seed 001 eq. (1) coefficients
 }
 
 #: the display unit used for each SI unit unless a variable says otherwise

@@ -71,13 +71,31 @@ def test_identify_refits_a_saved_record(env_fmus, tmp_path, capsys):
     (["--joint", "1"], "give --plant and --joint (or --data CSV)"),
     (["--plant", "link", "--joint", "1", "--duration", "0"], "--duration must be > 0 s"),
     (["--plant", "link", "--joint", "1", "--set", "plant.no_such=1"], "plant: unknown parameter 'no_such'"),
-    (["--plant", "antagonistic", "--joint", "1"], "run `pamcosim build`"),
     (["--data", "missing.csv"], "--data: file not found: missing.csv"),
 ])
 def test_bad_identify_input_gives_a_clear_error(env_fmus, tmp_path, capsys, argv, message):
     code, _, err = run_cli(capsys, "identify", *QUICK, *argv, "--out", str(tmp_path / "r"))
     assert code == 2
     assert err.startswith("pamcosim: error: ") and message in err
+
+
+def test_identify_names_a_missing_plant_fmu(tmp_path, monkeypatch, capsys):
+    empty = tmp_path / "no_fmus"
+    empty.mkdir()
+    monkeypatch.setenv("PAMCOSIM_FMU_DIR", str(empty))
+    code, _, err = run_cli(capsys, "identify", *QUICK, "--plant", "antagonistic", "--joint", "1",
+                           "--out", str(tmp_path / "r"))
+    assert code == 2 and err.startswith("pamcosim: error: ") and "run `pamcosim build`" in err
+
+
+def test_identify_runs_on_the_physical_antagonistic_arm(env_fmus, tmp_path, capsys):
+    out = tmp_path / "id"
+    code, _, _ = run_cli(capsys, "identify", "--plant", "antagonistic", "--joint", "2", "--out", str(out),
+                         "--methods", "ls_arx", *QUICK)
+    assert code == 0
+    raw = RawRecord.load_csv(out / "identification_raw.csv")
+    assert np.array_equal(raw.valve_voltage, Prbs().at(raw.time))
+    assert 2.0 < np.ptp(raw.joint_angle) < 40.0  # P-cal joint 2: some 10 deg/V around 5 V
 
 
 def test_identify_names_the_nan_row_of_a_saved_record(tmp_path, capsys):
