@@ -1,0 +1,169 @@
+"""Real-time pacing of a fixed-period loop.
+
+`RealTimePacer` keeps a loop on absolute deadlines ``t0 + k * period`` of a
+monotonic clock, so errors never accumulate: a late period is caught up by the
+following ones instead of shifting the whole schedule. It sleeps until shortly
+before each deadline and spins the last bit, because ``time.sleep`` on Linux
+overshoots by some 50-100 us (timer slack).
+
+The co-simulation master calls `RealTimePacer.wait_next` once per macro step
+and writes `RealTimePacer.summary` into ``summary.json``; the rig emulator paces
+its plant ticks with it.
+"""
+from __future__ import annotations
+
+import time
+from array import array
+from collections import deque
+from typing import Callable
+
+import numpy as np
+
+
+class RealTimePacer:
+    """Wait for the next absolute deadline of a fixed period and keep timing statistics.
+
+    Parameters
+    ----------
+    period_s : float
+        Period [s], > 0.
+    spin_s : float, optional
+        The last part of each wait is spent busy-waiting on the clock instead
+        of sleeping [s]. Larger values cost CPU, smaller ones let the sleep's
+        overshoot through. Default 0.2 ms.
+    rolling_periods : int, optional
+        Number of recent periods over which the rolling real-time factor is
+        computed (default 200, i.e. 1 s at 200 Hz).
+    clock : callable, optional
+        Monotonic clock in seconds; `time.perf_counter` by default.
+
+    Notes
+    -----
+    Definitions used by `summary`:
+
+    * *deadline* k is ``t0 + k * period_s`` where ``t0`` is the time of `start`.
+    * *lateness* of period k is the time `wait_next` returns minus deadline k
+      (never negative). Its percentiles are the *jitter* statistics.
+    * an *overrun* is a call of `wait_next` that arrives after its deadline
+      (the work of the period took too long); *worst lateness* is the largest
+      such arrival delay. After an overrun the pacer does not wait until the
+      schedule is caught up again.
+    * *real-time factor* is simulated (paced) time over wall time: 1.0 is
+      real time, below 1 is slower than real time.
+    """
+
+    def __init__(
+        self,
+        period_s: float,
+        *,
+        spin_s: float = 0.0002,
+        rolling_periods: int = 200,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        if not period_s > 0.0:
+            raise ValueError(f"period_s must be > 0 s, got {period_s!r}")
+        if not spin_s >= 0.0:
+            raise ValueError(f"spin_s must be >= 0 s, got {spin_s!r}")
+        if rolling_periods < 2:
+            raise ValueError(f"rolling_periods must be >= 2, got {rolling_periods!r}")
+        self.period_s = float(period_s)
+        self.spin_s = float(spin_s)
+        self._clock = clock
+        self._t0: float | None = None
+        self._periods = 0
+        self._lateness = array("d")
+        self._overruns = 0
+        self._worst_overrun_s = 0.0
+        self._last_wake = 0.0
+        self._recent_wakes: deque[float] = deque(maxlen=rolling_periods)
+
+    @property
+    def started(self) -> bool:
+        return self._t0 is not None
+
+    @property
+    def periods(self) -> int:
+        """Number of completed periods."""
+        return self._periods
+
+    @property
+    def next_deadline(self) -> float:
+        """Clock time of the next deadline [s] (starts the pacer if needed)."""
+        if self._t0 is None:
+            self.start()
+        return self._t0 + (self._periods + 1) * self.period_s
+
+    def start(self) -> None:
+        """Set time zero to now; the first deadline is one period later."""
+        self._t0 = self._clock()
+        self._last_wake = self._t0
+        self._recent_wakes.clear()
+        self._recent_wakes.append(self._t0)
+        self._periods = 0
+        self._lateness = array("d")
+        self._overruns = 0
+        self._worst_overrun_s = 0.0
+
+    def wait_next(self, poll: Callable[[float], object] | None = None) -> float:
+        """Block until the next deadline; start the pacer first if it is not started.
+
+        Parameters
+        ----------
+        poll : callable, optional
+            Called instead of sleeping, with the longest time it may block [s]
+            (it may return earlier, e.g. a ``select`` that saw input), and with
+            0 while spinning: lets the caller serve I/O while it waits.
+
+        Returns
+        -------
+        float
+            Lateness of this wake-up [s], >= 0.
+        """
+        deadline = self.next_deadline
+        clock = self._clock
+        now = clock()
+        if now > deadline:
+            self._overruns += 1
+            self._worst_overrun_s = max(self._worst_overrun_s, now - deadline)
+        else:
+            block = poll or time.sleep
+            while deadline - now > self.spin_s:
+                block(deadline - now - self.spin_s)
+                now = clock()
+            while now < deadline:
+                if poll is not None:
+                    poll(0.0)
+                now = clock()
+        lateness = now - deadline
+        self._periods += 1
+        self._lateness.append(lateness)
+        self._last_wake = now
+        self._recent_wakes.append(now)
+        return lateness
+
+    def summary(self) -> dict[str, float | int]:
+        """Timing statistics so far (see the class notes for the definitions)."""
+        wall = self._last_wake - self._t0 if self._t0 is not None else 0.0
+        paced = self._periods * self.period_s
+        recent = self._recent_wakes
+        recent_wall = recent[-1] - recent[0] if len(recent) >= 2 else 0.0
+        if self._lateness:
+            lateness_ms = np.frombuffer(self._lateness, dtype=float) * 1e3
+            p50, p99 = np.percentile(lateness_ms, [50.0, 99.0])
+            jitter_max = float(lateness_ms.max())
+        else:
+            p50 = p99 = jitter_max = 0.0
+        return {
+            "period_s": self.period_s,
+            "periods": self._periods,
+            "wall_time_s": wall,
+            "real_time_factor": paced / wall if wall > 0 else 0.0,
+            "rolling_real_time_factor": (
+                (len(recent) - 1) * self.period_s / recent_wall if recent_wall > 0 else 0.0
+            ),
+            "overruns": self._overruns,
+            "worst_lateness_ms": self._worst_overrun_s * 1e3,
+            "jitter_p50_ms": float(p50),
+            "jitter_p99_ms": float(p99),
+            "jitter_max_ms": jitter_max,
+        }

@@ -1,0 +1,329 @@
+"""HilSlave against the rig emulator, run as a real subprocess on a real pty (or socket).
+
+The emulator serves the stand-in plant of tests/hil_stand_in_plant.py: two
+first-order lags, y(t2) - u = (y(t1) - u) exp(-(t2 - t1) / tau) for a held u.
+That closed form checks that every TELEMETRY the slave accepted is an
+undamaged sensor sample, also on a link that drops and corrupts frames.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+from itertools import pairwise
+from pathlib import Path
+
+import pytest
+
+from orchestrator.hil.schema import Schema
+from orchestrator.hil.slave import HilLinkError, HilSlave
+from orchestrator.realtime import RealTimePacer
+from orchestrator.slave import SlaveError
+from tests.hil_stand_in_plant import START_OUTPUT, TIME_CONSTANT_S, FirstOrderPlant
+
+REPO = Path(__file__).resolve().parents[1]
+STAND_IN = "tests.hil_stand_in_plant:FirstOrderPlant"
+STEP = 0.01  # master period [s]; the rig ticks at 5 ms
+TICK_US = 5000
+INPUTS = (2.0, -1.0)
+EVENT_TIMEOUT = 5.0  # bounds a wait for an emulator event; never asserted
+
+
+class Emulator:
+    """``python -m orchestrator.hil.rig_emulator`` with its stderr events collected."""
+
+    def __init__(self, *options: str) -> None:
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "orchestrator.hil.rig_emulator", "--plant", STAND_IN,
+             "--tick", str(TICK_US * 1e-6), *options],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=env,
+        )
+        self.device = self.process.stdout.readline().strip()
+        self.events: list[dict] = []
+        self.other_stderr: list[str] = []
+        self._changed = threading.Condition()
+        self._reader = threading.Thread(target=self._read_events, daemon=True)
+        self._reader.start()
+        assert self.device, f"no device line; stderr: {self.process.stderr.read()}"
+
+    def _read_events(self) -> None:
+        for line in self.process.stderr:
+            with self._changed:
+                try:
+                    self.events.append(json.loads(line))
+                except json.JSONDecodeError:
+                    self.other_stderr.append(line)
+                self._changed.notify_all()
+
+    def wait_for(self, name: str, **fields) -> dict | None:
+        """The first event `name` whose fields start with the given values, waiting for it."""
+
+        def match():
+            for event in self.events:
+                if event["event"] == name and all(
+                    str(event.get(key, "")).startswith(str(value)) for key, value in fields.items()
+                ):
+                    return event
+            return None
+
+        with self._changed:
+            self._changed.wait_for(match, timeout=EVENT_TIMEOUT)
+            return match()
+
+    def names(self) -> list[str]:
+        return [event["event"] for event in self.events]
+
+    def stop(self) -> dict:
+        """Terminate the emulator; return its final statistics."""
+        if self.process.poll() is None:
+            self.process.terminate()
+        self.process.wait(timeout=EVENT_TIMEOUT)
+        self._reader.join(timeout=EVENT_TIMEOUT)
+        self.process.stdout.close()
+        self.process.stderr.close()
+        stats = [event for event in self.events if event["event"] == "stats"]
+        assert stats, f"emulator ended without statistics: {''.join(self.other_stderr)}"
+        return stats[-1]
+
+
+@pytest.fixture
+def start_emulator():
+    started = []
+
+    def start(*options: str) -> Emulator:
+        emulator = Emulator(*options)
+        started.append(emulator)
+        return emulator
+
+    yield start
+    for emulator in started:
+        if emulator.process.poll() is None:
+            emulator.process.kill()
+            emulator.process.wait()
+
+
+def connect(device: str, expected: Schema = FirstOrderPlant.schema, **options) -> HilSlave:
+    options = {"step_size": STEP, "stall_steps": 3, **options}
+    slave = HilSlave(device, expected, **options)
+    slave.setup(0.0, {})
+    return slave
+
+
+def run_paced(slave: HilSlave, steps: int, inputs=INPUTS) -> list[tuple[int, tuple[float, ...]]]:
+    """`steps` real-time periods; returns (rig_time_us, outputs) after each."""
+    pacer = RealTimePacer(slave.step_size)
+    samples = []
+    for k in range(steps):
+        slave.set_inputs(inputs)
+        slave.do_step(k * slave.step_size, slave.step_size)
+        samples.append((slave.rig_time_us, tuple(slave.get_outputs())))
+        pacer.wait_next()
+    return samples
+
+
+def assert_first_order_lag(samples, inputs=INPUTS, settle=10):
+    """Each pair of samples (after `settle` steps with held inputs) obeys the exact decay."""
+    checked = samples[settle:]
+    assert len(checked) >= 2
+    for (t1, y1), (t2, y2) in pairwise(checked):
+        assert t1 % TICK_US == 0 and t2 >= t1
+        decay = math.exp(-(t2 - t1) * 1e-6 / TIME_CONSTANT_S)
+        for a, b, u in zip(y1, y2, inputs):
+            assert b - u == pytest.approx((a - u) * decay, abs=1e-6)
+
+
+def run_until_fault(slave: HilSlave, max_steps: int) -> HilLinkError:
+    with pytest.raises(HilLinkError) as caught:
+        run_paced(slave, max_steps)
+    assert isinstance(caught.value, SlaveError)
+    return caught.value
+
+
+def test_handshake_announces_the_rig_schema_and_telemetry_follows_the_plant(start_emulator):
+    emulator = start_emulator("--watchdog-periods", "10")
+    slave = connect(emulator.device)
+    assert [(s.name, s.unit) for s in slave.inputs] == [("u1", "V"), ("u2", "V")]
+    assert [(s.name, s.unit) for s in slave.outputs] == [("y1", "V"), ("y2", "V")]
+    assert slave.hello.watchdog_periods == 10 and slave.hello.tick_us == TICK_US
+    assert slave.hello.period_us == round(STEP * 1e6)
+    # the HELLO's sample: the plant started at START_OUTPUT and the safe inputs (0) hold it
+    assert all(0.0 < y <= START_OUTPUT for y in slave.get_outputs())
+    samples = run_paced(slave, 60)
+    assert_first_order_lag(samples)
+    slave.terminate()
+    assert slave.stats.safe_acknowledged
+    assert slave.stats.lost_steps == 0 and slave.stats.corrupt_frames == 0
+    stats = emulator.stop()
+    assert stats["commands"] >= 60
+    assert emulator.wait_for("safe_state", reason="SAFE request")
+
+
+def test_schema_mismatch_is_refused_before_any_command(start_emulator):
+    emulator = start_emulator()
+    expected = Schema.from_names(inputs=[("u1", "V"), ("u2", "V")], outputs=[("y1", "rad"), ("y2", "V")])
+    with pytest.raises(HilLinkError) as caught:
+        connect(emulator.device, expected)
+    error = caught.value
+    assert error.fault == "schema mismatch"
+    assert f"0x{FirstOrderPlant.schema.hash:08X}" in str(error)
+    assert f"0x{expected.hash:08X}" in str(error)
+    assert "output 0 is 'y1 [V]' instead of 'y1 [rad]'" in str(error)
+    assert "SAFE sent" in str(error)
+    assert emulator.wait_for("safe_state", reason="SAFE request")
+    stats = emulator.stop()
+    assert stats["commands"] == 0 and stats["hello_requests"] >= 1
+    assert "first_command" not in emulator.names()
+
+
+def test_handshake_retries_until_a_booting_rig_answers(start_emulator):
+    emulator = start_emulator("--boot-time", "0.4")
+    slave = connect(emulator.device, hello_interval=0.05, handshake_timeout=3.0)
+    run_paced(slave, 5)
+    slave.terminate()
+    stats = emulator.stop()
+    assert slave.stats.hello_requests > stats["hello_requests"] >= 1  # those sent at boot were lost
+
+
+def test_handshake_times_out_naming_the_port_when_nothing_answers():
+    master, slave_end = os.openpty()
+    try:
+        device = os.ttyname(slave_end)
+        with pytest.raises(HilLinkError) as caught:
+            connect(device, handshake_timeout=0.3, hello_interval=0.1)
+        assert caught.value.fault == "handshake timeout"
+        assert device in str(caught.value) and "HELLO_REQUESTs sent" in str(caught.value)
+    finally:
+        os.close(master)
+        os.close(slave_end)
+
+
+def test_socket_url_works_like_a_pty(start_emulator):
+    emulator = start_emulator("--port", "socket://127.0.0.1:0", "--watchdog-periods", "10")
+    assert emulator.device.startswith("socket://127.0.0.1:")
+    slave = connect(emulator.device)
+    assert_first_order_lag(run_paced(slave, 30))
+    slave.terminate()
+    assert slave.stats.safe_acknowledged
+    emulator.stop()
+
+
+def test_corrupt_dropped_and_late_frames_below_threshold_are_counted_and_survived(start_emulator):
+    emulator = start_emulator(
+        "--fault", "corrupt:rate=0.03", "--fault", "drop:rate=0.03",
+        "--fault", "delay:rate=0.03,ms=6", "--seed", "7", "--watchdog-periods", "10",
+    )
+    slave = connect(emulator.device, max_corrupt_frames=40, max_lost_frames=40)
+    samples = run_paced(slave, 250)
+    assert_first_order_lag(samples)  # no damaged sample was accepted
+    slave.terminate()
+    stats = emulator.stop()
+    link = slave.stats
+    assert link.steps == 250
+    assert link.retransmissions > 0 and link.lost_frames > 0 and link.late_frames > 0
+    assert stats["tx_corrupted"] > 0 and stats["rx_corrupted"] > 0 and stats["tx_delayed"] > 0
+    # a flipped bit turns a frame into at most two rejected pieces (a new 0x00 splits it)
+    assert 1 <= link.corrupt_frames <= 2 * stats["tx_corrupted"]
+    assert 1 <= stats["rx_corrupt"] <= 2 * stats["rx_corrupted"]
+
+
+def test_corrupt_frames_above_threshold_raise_and_safe_reaches_the_rig(start_emulator):
+    emulator = start_emulator("--fault", "corrupt:rate=0.5,dir=tx", "--seed", "3")
+    slave = connect(emulator.device)
+    error = run_until_fault(slave, 200)
+    assert error.fault == "corrupt frames" and "corrupt frames" in str(error)
+    assert "SAFE sent" in str(error)
+    assert emulator.wait_for("safe_state", reason="SAFE request")
+    slave.terminate()
+    emulator.stop()
+
+
+def test_lost_frames_above_threshold_raise_and_safe_reaches_the_rig(start_emulator):
+    emulator = start_emulator("--fault", "drop:rate=0.4,dir=tx", "--seed", "4")
+    slave = connect(emulator.device)
+    error = run_until_fault(slave, 200)
+    assert error.fault == "lost frames"
+    assert f"unanswered within the last {slave.stats.steps} steps (limit 10)" in str(error)
+    assert emulator.wait_for("safe_state", reason="SAFE request")
+    slave.terminate()
+    emulator.stop()
+
+
+def test_stall_raises_at_the_threshold_step_and_the_rig_watchdog_reaches_safe_state(start_emulator):
+    emulator = start_emulator("--fault", "stall:after=0.3", "--watchdog-periods", "4")
+    slave = connect(emulator.device)
+    error = run_until_fault(slave, 300)
+    assert error.fault == "stall" and "the rig sent nothing" in str(error)
+    # raised in the very step that reached the threshold; each step waits at most one period
+    assert slave.stats.lost_steps == slave.stall_steps
+    assert emulator.wait_for("fault_injected", kind="stall")
+    event = emulator.wait_for("safe_state", reason="watchdog")
+    assert event and event["inputs"] == list(FirstOrderPlant.safe_inputs)
+    slave.terminate()
+    emulator.stop()
+
+
+def test_disconnect_raises_and_the_rig_watchdog_reaches_safe_state(start_emulator):
+    emulator = start_emulator("--fault", "disconnect:after=0.3")
+    slave = connect(emulator.device)
+    error = run_until_fault(slave, 300)
+    assert error.fault == "disconnect" and "the link is down" in str(error)
+    assert emulator.wait_for("safe_state", reason="watchdog")
+    slave.terminate()  # must not raise on a dead link
+    emulator.stop()
+
+
+def test_rig_reset_is_detected_and_safe_is_sent(start_emulator):
+    emulator = start_emulator("--fault", "reset:after=0.3")
+    slave = connect(emulator.device)
+    error = run_until_fault(slave, 300)
+    assert error.fault == "rig reset" and "reset" in str(error)
+    assert emulator.wait_for("fault_injected", kind="reset")
+    assert emulator.wait_for("safe_state", reason="SAFE request")
+    slave.terminate()
+    emulator.stop()
+
+
+def test_a_silent_master_trips_the_rig_watchdog_and_the_next_step_reports_it(start_emulator):
+    emulator = start_emulator("--watchdog-periods", "4")
+    slave = connect(emulator.device)
+    samples = run_paced(slave, 20)
+    event = emulator.wait_for("safe_state", reason="watchdog")  # the master stops sending
+    assert event and event["inputs"] == [0.0, 0.0]
+    with pytest.raises(HilLinkError) as caught:
+        run_paced(slave, 1)
+    assert caught.value.fault == "rig watchdog"
+    assert slave.stats.steps == 21 and len(samples) == 20
+    slave.terminate()
+    emulator.stop()
+
+
+def test_failed_slave_keeps_raising_and_terminate_is_idempotent(start_emulator):
+    emulator = start_emulator("--fault", "reset:after=0.2")
+    slave = connect(emulator.device)
+    first = run_until_fault(slave, 300)
+    with pytest.raises(HilLinkError) as again:
+        run_paced(slave, 1)
+    assert again.value is first
+    slave.terminate()
+    slave.terminate()
+    emulator.stop()
+
+
+def test_bad_setup_and_inputs_are_refused_by_name(start_emulator):
+    with pytest.raises(SlaveError, match="takes no parameters, got supply_pressure"):
+        HilSlave("/dev/null", FirstOrderPlant.schema).setup(0.0, {"supply_pressure": 6e5})
+    with pytest.raises(HilLinkError, match="open failed: /nonexistent/tty"):
+        HilSlave("/nonexistent/tty", FirstOrderPlant.schema).setup(0.0, {})
+    emulator = start_emulator()
+    slave = connect(emulator.device)
+    with pytest.raises(SlaveError, match="3 inputs given, the rig takes 2"):
+        slave.set_inputs([1.0, 2.0, 3.0])
+    with pytest.raises(SlaveError, match="input u2 = inf"):
+        slave.set_inputs([1.0, math.inf])
+    slave.terminate()
+    emulator.stop()
