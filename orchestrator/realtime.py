@@ -12,6 +12,7 @@ its plant ticks with it.
 """
 from __future__ import annotations
 
+import os
 import time
 from array import array
 from collections import deque
@@ -112,7 +113,8 @@ class RealTimePacer:
         poll : callable, optional
             Called instead of sleeping, with the longest time it may block [s]
             (it may return earlier, e.g. a ``select`` that saw input), and with
-            0 while spinning: lets the caller serve I/O while it waits.
+            0 while spinning and once when the deadline has already passed: lets
+            the caller serve I/O at least once per period while it waits.
 
         Returns
         -------
@@ -125,6 +127,9 @@ class RealTimePacer:
         if now > deadline:
             self._overruns += 1
             self._worst_overrun_s = max(self._worst_overrun_s, now - deadline)
+            if poll is not None:
+                poll(0.0)  # at least once per period, also when catching up
+                now = clock()
         else:
             block = poll or time.sleep
             while deadline - now > self.spin_s:
@@ -167,3 +172,30 @@ class RealTimePacer:
             "jitter_p99_ms": float(p99),
             "jitter_max_ms": jitter_max,
         }
+
+
+def use_realtime_scheduling(priority: int = 10) -> str:
+    """Ask the OS to run this process under the SCHED_FIFO real-time policy.
+
+    A paced loop on a busy machine is otherwise delayed by whole time slices
+    of other processes (several ms). This needs the privilege to do so (root
+    or ``CAP_SYS_NICE``, or an ``rtprio`` limit on Linux).
+
+    Parameters
+    ----------
+    priority : int
+        SCHED_FIFO priority, 1 (lowest) to 99.
+
+    Returns
+    -------
+    str
+        Empty if the policy is in force, else why not (the process goes on
+        under its normal policy).
+    """
+    if not hasattr(os, "sched_setscheduler"):
+        return "this platform has no SCHED_FIFO"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, ValueError) as error:
+        return f"SCHED_FIFO priority {priority} refused: {error}"
+    return ""

@@ -51,7 +51,7 @@ from orchestrator.hil.protocol import (
     encode_message,
 )
 from orchestrator.hil.schema import Schema
-from orchestrator.realtime import RealTimePacer
+from orchestrator.realtime import RealTimePacer, use_realtime_scheduling
 
 # ---------------------------------------------------------------- plant side
 
@@ -413,7 +413,9 @@ class RigEmulator:
         self._tick = 0
         self._first_session_tick: int | None = None
         self._stalled_until_tick = -1.0
-        self._pacer = RealTimePacer(tick_s)
+        # no spinning: the plant runs on nominal tick times, so wake-up jitter does not
+        # matter, and the CPU is better left to the master on the same machine
+        self._pacer = RealTimePacer(tick_s, spin_s=0.0)
         self._boot()
 
     # state ----------------------------------------------------------------
@@ -716,6 +718,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         " disconnect:after=T | reset:after=T (T, D in s from the first session)",
     )
     parser.add_argument("--seed", type=int, default=None, help="seed of the fault injector")
+    parser.add_argument(
+        "--rt-priority", type=int, default=0,
+        help="run under SCHED_FIFO with this priority (1-99; needs the privilege)",
+    )
     return parser
 
 
@@ -749,6 +755,11 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as error:
         print(f"rig-emulator: {error}", file=sys.stderr)
         return 2
+    if args.rt_priority:
+        refused = use_realtime_scheduling(args.rt_priority)
+        if refused:
+            print(f"rig-emulator: {refused}", file=sys.stderr)
+            return 2
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())

@@ -146,14 +146,19 @@ class HilSlave(Slave):
         Longest a step may wait for its TELEMETRY [s]; default `step_size`.
     max_retries : int
         Retransmissions of a COMMAND within its step; attempts are spaced
-        ``reply_deadline / (max_retries + 1)`` apart.
+        ``reply_deadline / (max_retries + 1)`` apart (default 1: a COMMAND not
+        answered within half a period is sent again).
     stall_steps : int
         Consecutive steps without a TELEMETRY that make a fault ("stall" when
         nothing came at all, else "corrupt frames").
     window_steps, max_corrupt_frames, max_lost_frames : int
         More than `max_corrupt_frames` corrupt frames, or more than
-        `max_lost_frames` lost frames, within the last `window_steps` steps is
-        a fault.
+        `max_lost_frames` unanswered attempts, within the last `window_steps`
+        steps is a fault.
+    write_timeout : float
+        A write that cannot complete within this time is a stall [s]. It is
+        generous because pyserial also reports a completed write as timed
+        out when the process was descheduled for longer than this.
 
     Notes
     -----
@@ -173,11 +178,12 @@ class HilSlave(Slave):
         handshake_timeout: float = 5.0,
         hello_interval: float = 0.1,
         reply_deadline: float | None = None,
-        max_retries: int = 3,
+        max_retries: int = 1,
         stall_steps: int = 2,
         window_steps: int = 100,
         max_corrupt_frames: int = 10,
         max_lost_frames: int = 10,
+        write_timeout: float = 0.1,
     ) -> None:
         checks = {
             "step_size": step_size > 0,
@@ -189,6 +195,7 @@ class HilSlave(Slave):
             "window_steps": window_steps >= 1,
             "max_corrupt_frames": max_corrupt_frames >= 0,
             "max_lost_frames": max_lost_frames >= 0,
+            "write_timeout": write_timeout > 0,
         }
         for parameter, valid in checks.items():
             if not valid:
@@ -206,6 +213,7 @@ class HilSlave(Slave):
         self.window_steps = window_steps
         self.max_corrupt_frames = max_corrupt_frames
         self.max_lost_frames = max_lost_frames
+        self.write_timeout = write_timeout
         #: inputs and outputs as announced by the rig (set by `setup`)
         self.inputs: tuple[Signal, ...] = ()
         self.outputs: tuple[Signal, ...] = ()
@@ -243,7 +251,7 @@ class HilSlave(Slave):
             )
         try:
             self._serial = serial.serial_for_url(
-                self.port, baudrate=self.baudrate, timeout=0, write_timeout=self.reply_deadline
+                self.port, baudrate=self.baudrate, timeout=0, write_timeout=self.write_timeout
             )
             self._serial.fileno()
         except (serial.SerialException, ValueError, OSError, NotImplementedError) as error:
@@ -512,7 +520,7 @@ class HilSlave(Slave):
         except serial.SerialTimeoutException:
             self._fail(
                 "stall",
-                f"writing {what} to {self.port} blocked for {self.reply_deadline * 1e3:.1f} ms",
+                f"writing {what} to {self.port} blocked for {self.write_timeout * 1e3:.0f} ms",
                 link_down=True,
             )
         except (serial.SerialException, OSError) as error:

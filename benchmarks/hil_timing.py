@@ -1,0 +1,113 @@
+"""HIL timing: a paced master exchanging with the rig emulator over a pty.
+
+Runs ``--periods`` periods (default 10,000) at ``--rate`` Hz (default 200):
+each period one COMMAND/TELEMETRY exchange through `HilSlave`, then
+`RealTimePacer.wait_next`. The emulator runs as a subprocess, as in a real
+HIL run. Prints ``name = value`` lines:
+
+* ``overruns``: periods whose exchange ended after the period's deadline;
+* ``period_jitter_*_ms``: lateness of the master's wake-ups against the
+  absolute deadlines ``t0 + k / rate`` (`RealTimePacer` jitter);
+* ``round_trip_*_ms``: COMMAND written to its TELEMETRY read;
+* the link counters and the emulator's own control-loop timing (``rig_*``).
+
+Usage: ``PYTHONPATH=. python benchmarks/hil_timing.py [--periods N] [--rate HZ]
+[--plant SPEC] [--port pty|socket://127.0.0.1:0] [--rt-priority P]``
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from orchestrator.hil.rig_emulator import load_plant
+from orchestrator.hil.slave import HilLinkError, HilSlave
+from orchestrator.realtime import RealTimePacer, use_realtime_scheduling
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--periods", type=int, default=10_000)
+    parser.add_argument("--rate", type=float, default=200.0, help="master rate [Hz]")
+    parser.add_argument(
+        "--plant", default="antagonistic", help="plant the emulator serves (name or MODULE:FACTORY)"
+    )
+    parser.add_argument("--port", default="pty")
+    parser.add_argument(
+        "--rt-priority", type=int, default=0,
+        help="run master and emulator under SCHED_FIFO with this priority (needs root)",
+    )
+    args = parser.parse_args(argv)
+    if args.rt_priority:
+        refused = use_realtime_scheduling(args.rt_priority)
+        if refused:
+            parser.error(refused)
+    period = 1.0 / args.rate
+    plant = load_plant(args.plant)
+    emulator = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator.hil.rig_emulator", "--plant", args.plant,
+         "--port", args.port, "--tick", str(period), "--rt-priority", str(args.rt_priority)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+        env=dict(os.environ, PYTHONPATH=str(REPO)),
+    )
+    device = emulator.stdout.readline().strip()
+    slave = HilSlave(device, plant.schema, step_size=period)
+    pacer = RealTimePacer(period)
+    load_before = os.getloadavg()[0]
+    fault = "none"
+    try:
+        slave.setup(0.0, {})
+        pacer.start()
+        for k in range(args.periods):
+            slave.set_inputs(plant.safe_inputs)
+            slave.do_step(k * period, period)
+            slave.get_outputs()
+            pacer.wait_next()
+    except HilLinkError as error:
+        fault = error.fault
+        print(f"# {error}", file=sys.stderr)
+    finally:
+        slave.terminate()
+        emulator.terminate()
+        _, stderr = emulator.communicate(timeout=10)
+    rig = [json.loads(line) for line in stderr.splitlines() if line.startswith("{")]
+    rig_stats = next(event for event in reversed(rig) if event["event"] == "stats")
+    timing = pacer.summary()
+    link = slave.stats.summary()
+    results = {
+        "plant": args.plant,
+        "port": args.port,
+        "rt_priority": args.rt_priority,
+        "rate_hz": args.rate,
+        "periods": timing["periods"],
+        "fault": fault,
+        "overruns": timing["overruns"],
+        "worst_lateness_ms": timing["worst_lateness_ms"],
+        "period_jitter_p50_ms": timing["jitter_p50_ms"],
+        "period_jitter_p99_ms": timing["jitter_p99_ms"],
+        "period_jitter_max_ms": timing["jitter_max_ms"],
+        "real_time_factor": timing["real_time_factor"],
+        "round_trip_p50_ms": link["round_trip_p50_ms"],
+        "round_trip_p99_ms": link["round_trip_p99_ms"],
+        "round_trip_max_ms": link["round_trip_max_ms"],
+        "retransmissions": link["retransmissions"],
+        "lost_steps": link["lost_steps"],
+        "late_frames": link["late_frames"],
+        "corrupt_frames": link["corrupt_frames"],
+        "rig_overruns": rig_stats["pacer"]["overruns"],
+        "rig_jitter_p99_ms": rig_stats["pacer"]["jitter_p99_ms"],
+        "load_average_1min_before": load_before,
+        "load_average_1min_after": os.getloadavg()[0],
+    }
+    for name, value in results.items():
+        print(f"{name} = {value:.4g}" if isinstance(value, float) else f"{name} = {value}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
