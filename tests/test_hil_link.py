@@ -13,12 +13,15 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from itertools import pairwise
 from pathlib import Path
 
 import pytest
 
+import numpy as np
+
+from fmus.pam_plant.link_model import LinkModel, LinkModelParameters
+from orchestrator.hil.plant_adapters import LinkModelAdapter
 from orchestrator.hil.schema import Schema
 from orchestrator.hil.slave import HilLinkError, HilSlave
 from orchestrator.realtime import RealTimePacer
@@ -36,10 +39,10 @@ EVENT_TIMEOUT = 5.0  # bounds a wait for an emulator event; never asserted
 class Emulator:
     """``python -m orchestrator.hil.rig_emulator`` with its stderr events collected."""
 
-    def __init__(self, *options: str) -> None:
+    def __init__(self, *options: str, plant: str = STAND_IN) -> None:
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "orchestrator.hil.rig_emulator", "--plant", STAND_IN,
+            [sys.executable, "-m", "orchestrator.hil.rig_emulator", "--plant", plant,
              "--tick", str(TICK_US * 1e-6), *options],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=env,
         )
@@ -95,8 +98,8 @@ class Emulator:
 def start_emulator():
     started = []
 
-    def start(*options: str) -> Emulator:
-        emulator = Emulator(*options)
+    def start(*options: str, plant: str = STAND_IN) -> Emulator:
+        emulator = Emulator(*options, plant=plant)
         started.append(emulator)
         return emulator
 
@@ -327,3 +330,25 @@ def test_bad_setup_and_inputs_are_refused_by_name(start_emulator):
         slave.set_inputs([1.0, math.inf])
     slave.terminate()
     emulator.stop()
+
+
+def test_link_rig_serves_the_pam_link_model_core_under_the_fmu_schema(start_emulator, fmu_dir):
+    expected = Schema.from_model_description(fmu_dir / "PamLinkModel.fmu")
+    assert expected.hash == LinkModelAdapter.schema.hash
+    emulator = start_emulator("--set", "link=2", "--watchdog-periods", "10", plant="link")
+    slave = connect(emulator.device, expected)
+    assert [(s.name, s.display_unit) for s in slave.outputs] == [("joint_angle", "deg")]
+    assert slave.get_outputs() == (0.0,)  # at rest at the operating point
+    samples = run_paced(slave, 40, inputs=(5.5,))
+    slave.terminate()
+    emulator.stop()
+    # offline: the same core, ticked at the rig's period, input applied from tick d on
+    core = LinkModel(LinkModelParameters(link=2))
+    response = [0.0] + [math.radians(core.step(TICK_US * 1e-6, 5.5)) for _ in range(400)]
+    ticks = [rig_time // TICK_US for rig_time, _ in samples]
+    angles = [np.float32(outputs[0]) for _, outputs in samples]
+    first = next(i for i, angle in enumerate(angles) if angle != 0.0)
+    (start,) = [d for d in range(ticks[first]) if np.float32(response[ticks[first] - d]) == angles[first]]
+    for tick, angle in zip(ticks, angles):
+        assert angle == np.float32(response[max(tick - start, 0)])
+    assert angles[-1] > 0.0  # link 2 rises for a positive valve deviation

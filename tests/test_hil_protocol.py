@@ -120,13 +120,12 @@ def test_schema_from_model_description_takes_real_inputs_and_outputs_in_order(tm
     <Unit name="V"/><Unit name="rad"><DisplayUnit name="deg" factor="57.29577951308232"/></Unit>
     <Unit name="Pa"><DisplayUnit name="bar" factor="1e-5"/></Unit>
   </UnitDefinitions>
-  <TypeDefinitions><SimpleType name="Pressure"><Real unit="Pa" displayUnit="bar"/></SimpleType></TypeDefinitions>
   <ModelVariables>
     <ScalarVariable name="joint1_angle" valueReference="0" causality="output"><Real unit="rad" displayUnit="deg"/></ScalarVariable>
     <ScalarVariable name="supply" valueReference="1" causality="parameter" variability="fixed"><Real start="6e5" unit="Pa"/></ScalarVariable>
     <ScalarVariable name="valve1_voltage" valueReference="2" causality="input"><Real start="5" unit="V"/></ScalarVariable>
     <ScalarVariable name="mode" valueReference="3" causality="input" variability="discrete"><Integer start="0"/></ScalarVariable>
-    <ScalarVariable name="pam1a_pressure" valueReference="4" causality="output"><Real declaredType="Pressure"/></ScalarVariable>
+    <ScalarVariable name="pam1a_pressure" valueReference="4" causality="output"><Real unit="Pa" displayUnit="bar"/></ScalarVariable>
     <ScalarVariable name="gain" valueReference="5" causality="input"><Real start="1"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
@@ -137,10 +136,13 @@ def test_schema_from_model_description_takes_real_inputs_and_outputs_in_order(tm
     )
     schema = Schema.from_model_description(xml)
     assert schema.inputs == (Signal("valve1_voltage", "V", "", "", 5.0), Signal("gain", "1", "", "", 1.0))
-    assert [(s.name, s.unit, s.display_unit) for s in schema.outputs] == [
-        ("joint1_angle", "rad", "deg"),
-        ("pam1a_pressure", "Pa", "bar"),
+    assert [(s.name, s.unit, s.display_unit, s.display_factor) for s in schema.outputs] == [
+        ("joint1_angle", "rad", "deg", 57.29577951308232),
+        ("pam1a_pressure", "Pa", "bar", 1e-5),
     ]
+    assert schema.canonical_text() == (
+        "in valve1_voltage V\nin gain 1\nout joint1_angle rad\nout pam1a_pressure Pa\n"
+    )
 
 
 def test_documented_example_frames_are_what_the_code_encodes():

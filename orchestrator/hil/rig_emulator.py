@@ -28,12 +28,12 @@ import socket
 import sys
 import threading
 import time
+import tomllib
 import tty
 from dataclasses import dataclass
 from typing import Callable, ClassVar, Protocol, Sequence
 
 from orchestrator.hil.protocol import (
-    DELIMITER,
     MAX_ENCODED_LENGTH,
     PROTOCOL_VERSION,
     Command,
@@ -79,13 +79,15 @@ class PlantAdapter(Protocol):
 
 #: plants known by name; each entry is "module:factory"
 PLANTS = {
-    "antagonistic": "orchestrator.hil.plant_adapters:AntagonisticArmAdapter",
-    "spring-gear": "orchestrator.hil.plant_adapters:SpringGearArmAdapter",
+    "link": "orchestrator.hil.plant_adapters:LinkModelAdapter",
 }
 
 
-def load_plant(spec: str) -> PlantAdapter:
-    """A plant adapter from a name in `PLANTS` or a ``module:factory`` import path."""
+def load_plant(spec: str, parameters: dict | None = None) -> PlantAdapter:
+    """A plant adapter from a name in `PLANTS` or a ``module:factory`` import path.
+
+    `parameters` are passed to the factory as keyword arguments.
+    """
     target = PLANTS.get(spec, spec)
     module_name, _, attribute = target.partition(":")
     if not module_name or not attribute:
@@ -96,7 +98,7 @@ def load_plant(spec: str) -> PlantAdapter:
         factory = getattr(importlib.import_module(module_name), attribute)
     except (ImportError, AttributeError) as error:
         raise ValueError(f"plant {spec!r}: cannot load {target}: {error}") from None
-    return factory()
+    return factory(**(parameters or {}))
 
 
 # ----------------------------------------------------------------- the links
@@ -697,6 +699,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         help=f"plant to serve: {' | '.join(PLANTS)} | MODULE:FACTORY (a PlantAdapter factory)",
     )
     parser.add_argument(
+        "--set", dest="plant_parameters", action="append", default=[], metavar="NAME=VALUE",
+        help="a parameter of the plant core (repeatable); VALUE in TOML syntax (2, 0.5, true)",
+    )
+    parser.add_argument(
         "--port", default="pty", help="'pty' (default) or socket://HOST:PORT (PORT 0: any free)"
     )
     parser.add_argument("--tick", type=float, default=0.005, help="control loop period [s]")
@@ -732,6 +738,19 @@ def _fault_argument(text: str) -> FaultSpec:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
+def _parse_assignments(assignments: Sequence[str]) -> dict:
+    parameters = {}
+    for assignment in assignments:
+        name, separator, text = assignment.partition("=")
+        if not separator or not name.strip():
+            raise ValueError(f"--set {assignment!r}: expected NAME=VALUE")
+        try:
+            parameters[name.strip()] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            parameters[name.strip()] = text.strip()
+    return parameters
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Serve a plant until SIGINT/SIGTERM; print the device on the first stdout line."""
     return run(build_parser().parse_args(argv))
@@ -740,7 +759,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run with parsed options (see `build_parser`); returns the exit status."""
     try:
-        plant = load_plant(args.plant)
+        plant = load_plant(args.plant, _parse_assignments(args.plant_parameters))
         link = open_link(args.port)
         emulator = RigEmulator(
             plant,

@@ -62,34 +62,26 @@ class Schema:
     def from_model_description(cls, source: object) -> Schema:
         """Schema of an FMU: its Real inputs and outputs, in modelDescription order.
 
+        The signals are those `orchestrator.fmu_slave.FmuSlave` gives the master for
+        the same FMU (units, display units and factors, descriptions, starts).
+
         Parameters
         ----------
         source : str, os.PathLike or fmpy.model_description.ModelDescription
             An ``.fmu`` file, an extracted FMU folder, a ``modelDescription.xml``,
             or a model description already read by fmpy.
-
-        Notes
-        -----
-        A variable without a unit (its own or its declared type's) has unit ``1``.
         """
         from fmpy import read_model_description
 
+        from orchestrator.fmu_slave import signal_of
+
         if isinstance(source, (str, os.PathLike)):
             source = read_model_description(os.fspath(source))
-        signals: dict[str, list[Signal]] = {"input": [], "output": []}
-        for variable in source.modelVariables:
-            if variable.type != "Real" or variable.causality not in signals:
-                continue
-            declared = variable.declaredType
-            unit = variable.unit or (declared.unit if declared is not None else None) or "1"
-            display = variable.displayUnit or (
-                declared.displayUnit if declared is not None else None
-            ) or ""
-            start = float(variable.start) if variable.start is not None else 0.0
-            signals[variable.causality].append(
-                Signal(variable.name, unit, display, variable.description or "", start)
-            )
-        return cls(tuple(signals["input"]), tuple(signals["output"]))
+        reals = [v for v in source.modelVariables if v.type == "Real"]
+        return cls(
+            tuple(signal_of(source, v) for v in reals if v.causality == "input"),
+            tuple(signal_of(source, v) for v in reals if v.causality == "output"),
+        )
 
     @classmethod
     def parse(cls, text: str) -> Schema:

@@ -39,6 +39,7 @@ from orchestrator.hil.protocol import (
 )
 from orchestrator.hil.schema import Schema
 from orchestrator.slave import Signal, Slave, SlaveError
+from orchestrator.units import default_display
 
 FLOAT32_MAX = 3.4028234663852886e38
 
@@ -330,6 +331,18 @@ class HilSlave(Slave):
             raise SlaveError(f"{self.name}: get_outputs before setup")
         return self._outputs
 
+    def statistics(self) -> dict[str, float | int | bool | str]:
+        """Link statistics (`LinkStatistics.summary`) and what the rig announced."""
+        rig = {}
+        if self.hello is not None:
+            rig = {
+                "rig_schema_hash": f"0x{self.hello.schema_hash:08X}",
+                "rig_tick_us": self.hello.tick_us,
+                "rig_watchdog_periods": self.hello.watchdog_periods,
+            }
+        failure = {"fault": self._failure.fault} if self._failure is not None else {}
+        return {**self.stats.summary(), **rig, **failure}
+
     def terminate(self) -> None:
         """Send SAFE (and wait up to `reply_deadline` for its answer), then close the port."""
         if self._serial is not None and not self._link_down:
@@ -589,10 +602,13 @@ class HilSlave(Slave):
 
 
 def _merge(announced: Sequence[Signal], expected: Sequence[Signal]) -> tuple[Signal, ...]:
-    return tuple(
-        Signal(a.name, a.unit, e.display_unit, e.description, e.start)
-        for a, e in zip(announced, expected)
-    )
+    """Names and units of the rig; display unit, description and start of `expected`
+    (display units by `orchestrator.units.default_display` where it has none)."""
+    merged = []
+    for a, e in zip(announced, expected):
+        display, factor = (e.display_unit, e.display_factor) if e.display_unit else default_display(a.unit)
+        merged.append(Signal(a.name, a.unit, display, e.description, e.start, factor))
+    return tuple(merged)
 
 
 def _seq_before(a: int, b: int) -> bool:
