@@ -8,10 +8,14 @@ add latency and inject faults so that the master's fault handling can be
 tested end to end.
 
 Run it as ``python -m orchestrator.hil.rig_emulator --plant PLANT [options]``
-(the CLI verb ``pamcosim rig-emulator`` calls `main`). The first line of its
+(the CLI verb ``pamcosim rig-emulator``: `add_parser`). The first line of its
 stdout is the device to connect to (a pty path or a ``socket://`` URL). Events
-(session, first command, safe state, injected faults, final statistics) go to
-stderr as one JSON object per line.
+go to stderr as one JSON object per line, each with ``event`` and
+``rig_time_s`` (ticks since start times the tick): ``ready`` (device, plant,
+schema_hash), ``session`` (a HELLO_REQUEST was answered), ``first_command``,
+``safe_state`` (``reason``: ``SAFE request``, ``watchdog: ...``, a bad COMMAND
+or a plant error; ``inputs``), ``fault_injected`` (``kind``), and ``stats``
+(`RigEmulator.statistics`) when it ends on SIGINT or SIGTERM.
 """
 from __future__ import annotations
 
@@ -749,6 +753,16 @@ def _parse_assignments(assignments: Sequence[str]) -> dict:
         except tomllib.TOMLDecodeError:
             parameters[name.strip()] = text.strip()
     return parameters
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``rig-emulator`` verb to a CLI's subparsers (its handler is `run`)."""
+    parser = subparsers.add_parser(
+        "rig-emulator", help="serve a plant core over the HIL serial protocol on a pty or socket"
+    )
+    build_parser(parser)
+    parser.set_defaults(handler=run)
+    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
