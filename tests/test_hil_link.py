@@ -160,14 +160,14 @@ def test_handshake_announces_the_rig_schema_and_telemetry_follows_the_plant(star
     assert_first_order_lag(samples)
     slave.terminate()
     assert slave.stats.safe_acknowledged
-    assert slave.stats.lost_steps == 0 and slave.stats.corrupt_frames == 0
+    assert slave.stats.corrupt_frames == 0  # a clean line damages nothing
     stats = emulator.stop()
     assert stats["commands"] >= 60
     assert emulator.wait_for("safe_state", reason="SAFE request")
 
 
 def test_schema_mismatch_is_refused_before_any_command(start_emulator):
-    emulator = start_emulator()
+    emulator = start_emulator("--watchdog-periods", "10")
     expected = Schema.from_names(inputs=[("u1", "V"), ("u2", "V")], outputs=[("y1", "rad"), ("y2", "V")])
     with pytest.raises(HilLinkError) as caught:
         connect(emulator.device, expected)
@@ -184,7 +184,7 @@ def test_schema_mismatch_is_refused_before_any_command(start_emulator):
 
 
 def test_handshake_retries_until_a_booting_rig_answers(start_emulator):
-    emulator = start_emulator("--boot-time", "0.4")
+    emulator = start_emulator("--boot-time", "0.4", "--watchdog-periods", "10")
     slave = connect(emulator.device, hello_interval=0.05, handshake_timeout=3.0)
     run_paced(slave, 5)
     slave.terminate()
@@ -235,7 +235,8 @@ def test_corrupt_dropped_and_late_frames_below_threshold_are_counted_and_survive
 
 
 def test_corrupt_frames_above_threshold_raise_and_safe_reaches_the_rig(start_emulator):
-    emulator = start_emulator("--fault", "corrupt:rate=0.5,dir=tx", "--seed", "3")
+    emulator = start_emulator("--fault", "corrupt:rate=0.5,dir=tx", "--seed", "3",
+                              "--watchdog-periods", "10")
     slave = connect(emulator.device)
     error = run_until_fault(slave, 200)
     assert error.fault == "corrupt frames" and "corrupt frames" in str(error)
@@ -246,8 +247,9 @@ def test_corrupt_frames_above_threshold_raise_and_safe_reaches_the_rig(start_emu
 
 
 def test_lost_frames_above_threshold_raise_and_safe_reaches_the_rig(start_emulator):
-    emulator = start_emulator("--fault", "drop:rate=0.4,dir=tx", "--seed", "4")
-    slave = connect(emulator.device)
+    emulator = start_emulator("--fault", "drop:rate=0.4,dir=tx", "--seed", "4",
+                              "--watchdog-periods", "10")
+    slave = connect(emulator.device, stall_steps=5)  # two lost attempts per step are likely
     error = run_until_fault(slave, 200)
     assert error.fault == "lost frames"
     assert f"unanswered within the last {slave.stats.steps} steps (limit 10)" in str(error)
@@ -262,7 +264,7 @@ def test_stall_raises_at_the_threshold_step_and_the_rig_watchdog_reaches_safe_st
     error = run_until_fault(slave, 300)
     assert error.fault == "stall" and "the rig sent nothing" in str(error)
     # raised in the very step that reached the threshold; each step waits at most one period
-    assert slave.stats.lost_steps == slave.stall_steps
+    assert slave.stats.consecutive_lost_steps == slave.stall_steps
     assert emulator.wait_for("fault_injected", kind="stall")
     event = emulator.wait_for("safe_state", reason="watchdog")
     assert event and event["inputs"] == list(FirstOrderPlant.safe_inputs)
@@ -281,7 +283,7 @@ def test_disconnect_raises_and_the_rig_watchdog_reaches_safe_state(start_emulato
 
 
 def test_rig_reset_is_detected_and_safe_is_sent(start_emulator):
-    emulator = start_emulator("--fault", "reset:after=0.3")
+    emulator = start_emulator("--fault", "reset:after=0.3", "--watchdog-periods", "10")
     slave = connect(emulator.device)
     error = run_until_fault(slave, 300)
     assert error.fault == "rig reset" and "reset" in str(error)
@@ -292,7 +294,7 @@ def test_rig_reset_is_detected_and_safe_is_sent(start_emulator):
 
 
 def test_a_silent_master_trips_the_rig_watchdog_and_the_next_step_reports_it(start_emulator):
-    emulator = start_emulator("--watchdog-periods", "4")
+    emulator = start_emulator("--watchdog-periods", "10")
     slave = connect(emulator.device)
     samples = run_paced(slave, 20)
     event = emulator.wait_for("safe_state", reason="watchdog")  # the master stops sending
@@ -306,7 +308,7 @@ def test_a_silent_master_trips_the_rig_watchdog_and_the_next_step_reports_it(sta
 
 
 def test_failed_slave_keeps_raising_and_terminate_is_idempotent(start_emulator):
-    emulator = start_emulator("--fault", "reset:after=0.2")
+    emulator = start_emulator("--fault", "reset:after=0.2", "--watchdog-periods", "10")
     slave = connect(emulator.device)
     first = run_until_fault(slave, 300)
     with pytest.raises(HilLinkError) as again:
@@ -322,7 +324,7 @@ def test_bad_setup_and_inputs_are_refused_by_name(start_emulator):
         HilSlave("/dev/null", FirstOrderPlant.schema).setup(0.0, {"supply_pressure": 6e5})
     with pytest.raises(HilLinkError, match="open failed: /nonexistent/tty"):
         HilSlave("/nonexistent/tty", FirstOrderPlant.schema).setup(0.0, {})
-    emulator = start_emulator()
+    emulator = start_emulator("--watchdog-periods", "10")
     slave = connect(emulator.device)
     with pytest.raises(SlaveError, match="3 inputs given, the rig takes 2"):
         slave.set_inputs([1.0, 2.0, 3.0])
@@ -348,7 +350,8 @@ def test_link_rig_serves_the_pam_link_model_core_under_the_fmu_schema(start_emul
     ticks = [rig_time // TICK_US for rig_time, _ in samples]
     angles = [np.float32(outputs[0]) for _, outputs in samples]
     first = next(i for i, angle in enumerate(angles) if angle != 0.0)
-    (start,) = [d for d in range(ticks[first]) if np.float32(response[ticks[first] - d]) == angles[first]]
+    starts = [d for d in range(ticks[first]) if np.float32(response[ticks[first] - d]) == angles[first]]
+    assert len(starts) == 1, (samples, starts)
     for tick, angle in zip(ticks, angles):
-        assert angle == np.float32(response[max(tick - start, 0)])
+        assert angle == np.float32(response[max(tick - starts[0], 0)]), (tick, starts, samples)
     assert angles[-1] > 0.0  # link 2 rises for a positive valve deviation

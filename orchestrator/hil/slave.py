@@ -76,6 +76,8 @@ class LinkStatistics:
         Attempts that got no TELEMETRY in time (a COMMAND or its answer lost).
     lost_steps : int
         Steps that ended without a TELEMETRY; their outputs are held.
+    consecutive_lost_steps : int
+        Lost steps since the last TELEMETRY.
     corrupt_frames : int
         Received frames that failed COBS, CRC or payload decoding.
     late_frames : int
@@ -92,6 +94,7 @@ class LinkStatistics:
     retransmissions: int = 0
     lost_frames: int = 0
     lost_steps: int = 0
+    consecutive_lost_steps: int = 0
     corrupt_frames: int = 0
     late_frames: int = 0
     round_trip_s: list[float] = field(default_factory=list)
@@ -112,6 +115,7 @@ class LinkStatistics:
             "retransmissions": self.retransmissions,
             "lost_frames": self.lost_frames,
             "lost_steps": self.lost_steps,
+            "consecutive_lost_steps": self.consecutive_lost_steps,
             "corrupt_frames": self.corrupt_frames,
             "late_frames": self.late_frames,
             "round_trip_p50_ms": float(p50),
@@ -234,7 +238,6 @@ class HilSlave(Slave):
         self._outputs: tuple[float, ...] = ()
         self._failure: HilLinkError | None = None
         self._link_down = False
-        self._consecutive_lost = 0
         self._bytes_in_lost_run = 0
         self._corrupt_in_lost_run = 0
         self._window_lost: deque[int] = deque(maxlen=window_steps)
@@ -315,11 +318,12 @@ class HilSlave(Slave):
         self._window_corrupt.append(corrupt)
         if reply is None:
             self.stats.lost_steps += 1
-            self._consecutive_lost += 1
+            self.stats.consecutive_lost_steps += 1
             self._bytes_in_lost_run += self._bytes_received - bytes_before
             self._corrupt_in_lost_run += corrupt
         else:
-            self._consecutive_lost = self._bytes_in_lost_run = self._corrupt_in_lost_run = 0
+            self.stats.consecutive_lost_steps = 0
+            self._bytes_in_lost_run = self._corrupt_in_lost_run = 0
             self._outputs = reply.outputs
             self.rig_status = reply.status
             self.rig_time_us = reply.rig_time_us
@@ -540,8 +544,8 @@ class HilSlave(Slave):
             self._fail("disconnect", f"writing {what} to {self.port} failed: {error}", link_down=True)
 
     def _check_thresholds(self, seq: int) -> None:
-        if self._consecutive_lost >= self.stall_steps:
-            waited = f"{self._consecutive_lost} consecutive periods ({self._consecutive_lost * self.reply_deadline * 1e3:.1f} ms)"
+        if self.stats.consecutive_lost_steps >= self.stall_steps:
+            waited = f"{self.stats.consecutive_lost_steps} consecutive periods ({self.stats.consecutive_lost_steps * self.reply_deadline * 1e3:.1f} ms)"
             if self._corrupt_in_lost_run:
                 self._fail(
                     "corrupt frames",
