@@ -43,10 +43,6 @@ def main(argv=None) -> int:
         help="run master and emulator under SCHED_FIFO with this priority (needs root)",
     )
     args = parser.parse_args(argv)
-    if args.rt_priority:
-        refused = use_realtime_scheduling(args.rt_priority)
-        if refused:
-            parser.error(refused)
     period = 1.0 / args.rate
     plant = load_plant(args.plant)
     emulator = subprocess.Popen(
@@ -56,12 +52,18 @@ def main(argv=None) -> int:
         env=dict(os.environ, PYTHONPATH=str(REPO)),
     )
     device = emulator.stdout.readline().strip()
-    slave = HilSlave(device, plant.schema, step_size=period)
+    # measure, do not stop: link-quality thresholds out of reach, the counts are reported
+    slave = HilSlave(device, plant.schema, step_size=period, stall_steps=args.periods,
+                     max_lost_frames=args.periods, max_corrupt_frames=args.periods)
     pacer = RealTimePacer(period)
     load_before = os.getloadavg()[0]
     fault = "none"
     try:
         slave.setup(0.0, {})
+        if args.rt_priority:  # after the emulator started: a child would inherit it
+            refused = use_realtime_scheduling(args.rt_priority)
+            if refused:
+                parser.error(refused)
         pacer.start()
         for k in range(args.periods):
             slave.set_inputs(plant.safe_inputs)

@@ -422,6 +422,9 @@ class RigEmulator:
         # no spinning: the plant runs on nominal tick times, so wake-up jitter does not
         # matter, and the CPU is better left to the master on the same machine
         self._pacer = RealTimePacer(tick_s, spin_s=0.0)
+        # pay first-call costs (JIT compilation, cached ZOH matrices) before serving:
+        # a first tick taking 100 ms would look like a stalled rig to the master
+        self.plant.step(tick_s, self.plant.safe_inputs)
         self._boot()
 
     # state ----------------------------------------------------------------
