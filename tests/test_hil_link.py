@@ -355,3 +355,47 @@ def test_link_rig_serves_the_pam_link_model_core_under_the_fmu_schema(start_emul
     for tick, angle in zip(ticks, angles):
         assert angle == np.float32(response[max(tick - starts[0], 0)]), (tick, starts, samples)
     assert angles[-1] > 0.0  # link 2 rises for a positive valve deviation
+
+
+ANTAGONISTIC_SCHEMA = Schema.from_names(  # docs/signals.md
+    inputs=[("valve1_voltage", "V"), ("valve2_voltage", "V")],
+    outputs=[("joint1_angle", "rad"), ("joint2_angle", "rad"), ("joint1_velocity", "rad/s"),
+             ("joint2_velocity", "rad/s"), ("pam1a_pressure", "Pa"), ("pam1b_pressure", "Pa"),
+             ("pam2a_pressure", "Pa"), ("pam2b_pressure", "Pa")],
+)
+SPRING_GEAR_SCHEMA = Schema.from_names(  # docs/signals.md
+    inputs=[("pam1_inlet_duty", "1"), ("pam1_exhaust_duty", "1"), ("pam2_inlet_duty", "1"),
+            ("pam2_exhaust_duty", "1")],
+    outputs=[("joint1_angle", "rad"), ("joint2_angle", "rad"), ("joint1_velocity", "rad/s"),
+             ("joint2_velocity", "rad/s"), ("pam1_pressure", "Pa"), ("pam2_pressure", "Pa")],
+)
+
+
+def test_antagonistic_rig_holds_the_null_point_at_closed_centre_and_lifts_joint_1_above_5v(
+    start_emulator,
+):
+    pytest.importorskip("fmus.pam_plant.antagonistic_arm")
+    emulator = start_emulator("--watchdog-periods", "10", plant="antagonistic")
+    slave = connect(emulator.device, ANTAGONISTIC_SCHEMA)
+    at_centre = run_paced(slave, 20, inputs=(5.0, 5.0))
+    for _, (q1, q2, _, _, p1a, p1b, p2a, p2b) in at_centre:  # models.md F, B3
+        assert (q1, q2) == (0.0, 0.0) and p1a == p1b and p2a == p2b
+    lifted = run_paced(slave, 30, inputs=(6.0, 5.0))
+    slave.terminate()
+    emulator.stop()
+    # models.md B.1: U > 5 V connects P to A and B to R, so the angle increases
+    assert lifted[-1][1][0] > math.radians(1.0)
+    assert lifted[-1][1][4] > lifted[-1][1][5]  # PAM 1A inflated over PAM 1B
+
+
+def test_spring_gear_rig_inflates_the_commanded_muscle_and_exhausts_the_other(start_emulator):
+    pytest.importorskip("fmus.pam_plant.spring_gear_arm")
+    emulator = start_emulator("--watchdog-periods", "10", plant="spring-gear")
+    slave = connect(emulator.device, SPRING_GEAR_SCHEMA)
+    assert slave.get_outputs()[4:] == (0.0, 0.0)  # home: both muscles at 0 bar g
+    samples = run_paced(slave, 40, inputs=(0.5, 0.0, 0.0, 1.0))
+    slave.terminate()
+    emulator.stop()
+    pam1, pam2 = zip(*(outputs[4:] for _, outputs in samples))
+    assert all(b >= a for a, b in pairwise(pam1)) and pam1[-1] > 0.5e5
+    assert max(abs(p) for p in pam2) < 0.01e5  # exhausted: stays at ambient

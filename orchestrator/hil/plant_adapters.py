@@ -42,3 +42,76 @@ class LinkModelAdapter:
     def step(self, dt: float, inputs: Sequence[float]) -> tuple[float]:
         (voltage,) = inputs
         return (math.radians(self.core.step(dt, voltage)),)
+
+
+class _ArmCoreAdapter:
+    """A PAM arm core: ``input_names``, ``output_names``, ``output_units``, ``reset()``
+    and ``step(t, dt, inputs)``; the schema comes from the core's names and units."""
+
+    #: unit of every input of the core
+    input_unit: str
+    #: safe-state value of every input, by name
+    safe_by_name: dict[str, float]
+
+    def __init__(self, core) -> None:
+        self.core = core
+        self.schema = Schema.from_names(
+            inputs=[(name, self.input_unit) for name in core.input_names],
+            outputs=list(zip(core.output_names, core.output_units)),
+        )
+        self.safe_inputs = tuple(self.safe_by_name[name] for name in core.input_names)
+        self.time = 0.0
+
+    def reset(self) -> tuple[float, ...]:
+        self.time = 0.0
+        return tuple(float(value) for value in self.core.reset())
+
+    def step(self, dt: float, inputs: Sequence[float]) -> tuple[float, ...]:
+        outputs = self.core.step(self.time, dt, inputs)
+        self.time += dt
+        return tuple(float(value) for value in outputs)
+
+
+class AntagonisticArmAdapter(_ArmCoreAdapter):
+    """PamAntagonisticArm (``fmus.pam_plant.antagonistic_arm``), models.md B.
+
+    Parameters
+    ----------
+    parameter_set : {"calibrated", "nominal"}
+        models.md B.3 column.
+    **overrides
+        Any core parameter by name, SI units.
+    """
+
+    input_unit = "V"
+    #: closed centre: every valve port closed, the arm holds where it is
+    safe_by_name = {"valve1_voltage": 5.0, "valve2_voltage": 5.0}
+
+    def __init__(self, parameter_set: str = "calibrated", **overrides) -> None:
+        from fmus.pam_plant.antagonistic_arm import AntagonisticArm
+
+        super().__init__(AntagonisticArm(parameter_set, overrides or None))
+
+
+class SpringGearArmAdapter(_ArmCoreAdapter):
+    """PamSpringGearArm (``fmus.pam_plant.spring_gear_arm``), models.md C.
+
+    Parameters
+    ----------
+    **overrides
+        Any core parameter by name, SI units.
+    """
+
+    input_unit = "1"
+    #: every muscle exhausted: inlets shut, exhausts open
+    safe_by_name = {
+        "pam1_inlet_duty": 0.0,
+        "pam1_exhaust_duty": 1.0,
+        "pam2_inlet_duty": 0.0,
+        "pam2_exhaust_duty": 1.0,
+    }
+
+    def __init__(self, **overrides) -> None:
+        from fmus.pam_plant.spring_gear_arm import SpringGearArm
+
+        super().__init__(SpringGearArm(overrides or None))

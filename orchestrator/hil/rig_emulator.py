@@ -84,6 +84,8 @@ class PlantAdapter(Protocol):
 #: plants known by name; each entry is "module:factory"
 PLANTS = {
     "link": "orchestrator.hil.plant_adapters:LinkModelAdapter",
+    "antagonistic": "orchestrator.hil.plant_adapters:AntagonisticArmAdapter",
+    "spring-gear": "orchestrator.hil.plant_adapters:SpringGearArmAdapter",
 }
 
 
