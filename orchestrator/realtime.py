@@ -12,6 +12,7 @@ its plant ticks with it.
 """
 from __future__ import annotations
 
+import gc
 import os
 import time
 from array import array
@@ -37,6 +38,12 @@ class RealTimePacer:
         computed (default 200, i.e. 1 s at 200 Hz).
     clock : callable, optional
         Monotonic clock in seconds; `time.perf_counter` by default.
+    freeze_gc : bool, optional
+        Let `start` move every object alive then into the garbage collector's
+        permanent generation (`gc.freeze`), default True. A full collection of
+        a process that has scipy or numba loaded scans some 10^5 objects and
+        takes about 50 ms, many periods; after the freeze it scans only what
+        the loop itself allocates.
 
     Notes
     -----
@@ -60,6 +67,7 @@ class RealTimePacer:
         spin_s: float = 0.0002,
         rolling_periods: int = 200,
         clock: Callable[[], float] = time.perf_counter,
+        freeze_gc: bool = True,
     ) -> None:
         if not period_s > 0.0:
             raise ValueError(f"period_s must be > 0 s, got {period_s!r}")
@@ -70,6 +78,7 @@ class RealTimePacer:
         self.period_s = float(period_s)
         self.spin_s = float(spin_s)
         self._clock = clock
+        self.freeze_gc = freeze_gc
         self._t0: float | None = None
         self._periods = 0
         self._lateness = array("d")
@@ -96,6 +105,8 @@ class RealTimePacer:
 
     def start(self) -> None:
         """Set time zero to now; the first deadline is one period later."""
+        if self.freeze_gc:
+            gc.freeze()
         self._t0 = self._clock()
         self._last_wake = self._t0
         self._recent_wakes.clear()

@@ -93,3 +93,18 @@ def test_poll_is_called_instead_of_sleeping_and_while_spinning():
 def test_invalid_parameters_are_refused_by_name(kwargs):
     with pytest.raises(ValueError, match=next(k for k in kwargs if kwargs[k] in (0, -1))):
         RealTimePacer(**kwargs)
+
+
+def test_start_freezes_the_objects_alive_so_the_collector_skips_them():
+    import gc
+
+    garbage_holder = [[] for _ in range(100)]
+    pacer, _ = paced(0.01)
+    pacer.start()
+    try:
+        assert gc.get_freeze_count() >= len(garbage_holder)
+    finally:
+        gc.unfreeze()
+    unfrozen, _ = paced(0.01, freeze_gc=False)
+    unfrozen.start()
+    assert gc.get_freeze_count() == 0
