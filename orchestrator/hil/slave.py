@@ -421,9 +421,12 @@ class HilSlave(Slave):
             announced = Schema.parse(hello.schema_text)
         except ValueError as error:
             self._fail("protocol error", f"the rig's HELLO schema is malformed: {error}", False)
-        if announced.hash != hello.schema_hash or len(announced.inputs) != hello.n_inputs or len(
-            announced.outputs
-        ) != len(hello.outputs):
+        consistent = (
+            announced.hash == hello.schema_hash
+            and len(announced.inputs) == hello.n_inputs
+            and len(announced.outputs) == len(hello.outputs)
+        )
+        if not consistent:
             self._fail(
                 "protocol error",
                 f"the rig's HELLO is inconsistent: hash 0x{hello.schema_hash:08X}, its text hashes"
@@ -545,7 +548,8 @@ class HilSlave(Slave):
 
     def _check_thresholds(self, seq: int) -> None:
         if self.stats.consecutive_lost_steps >= self.stall_steps:
-            waited = f"{self.stats.consecutive_lost_steps} consecutive periods ({self.stats.consecutive_lost_steps * self.reply_deadline * 1e3:.1f} ms)"
+            steps = self.stats.consecutive_lost_steps
+            waited = f"{steps} consecutive periods ({steps * self.reply_deadline * 1e3:.1f} ms)"
             if self._corrupt_in_lost_run:
                 self._fail(
                     "corrupt frames",
@@ -557,7 +561,7 @@ class HilSlave(Slave):
                 "stall",
                 f"no TELEMETRY for {waited} up to seq {seq}; "
                 + ("the rig sent nothing" if not self._bytes_in_lost_run
-                   else f"{self._bytes_in_lost_run} bytes received, no frame for this session"),
+                   else f"{self._bytes_in_lost_run} bytes received, none of them its answer"),
                 link_down=False,
             )
         corrupt = sum(self._window_corrupt)
