@@ -104,7 +104,10 @@ def load_plant(spec: str, parameters: dict | None = None) -> PlantAdapter:
         factory = getattr(importlib.import_module(module_name), attribute)
     except (ImportError, AttributeError) as error:
         raise ValueError(f"plant {spec!r}: cannot load {target}: {error}") from None
-    return factory(**(parameters or {}))
+    try:
+        return factory(**(parameters or {}))
+    except ImportError as error:  # an adapter whose core is not installed
+        raise ValueError(f"plant {spec!r}: its core is not available: {error}") from None
 
 
 # ----------------------------------------------------------------- the links
