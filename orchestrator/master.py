@@ -202,6 +202,8 @@ class Master:
         block_time[0] = t
         values.take(row_index, out=row_values[0])
         fill = 1
+        if pacer is not None:
+            pacer.start()
         try:
             for k in range(n_steps):
                 t = grid[k]

@@ -109,25 +109,32 @@ def make_fmu_slaves(system: System, fmu_dir: Path, replace: Mapping[str, Slave])
 
 
 def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optional[float] = None,
-               replace: Optional[Mapping[str, Slave]] = None, pacer=None,
+               replace: Optional[Mapping[str, Slave]] = None, real_time: bool = False,
                progress: Optional[Callable[[float, float], None]] = None, plot: bool = True) -> RunResult:
     """Set up every slave, run, and write ``results.csv``, ``summary.json`` and the plots.
 
+    `replace` maps component names to slaves that take their place (a HIL rig); those get
+    no parameters from the scenario (a rig has its own). `real_time` paces every macro step
+    to the wall clock (`orchestrator.realtime.RealTimePacer`); it is implied by `replace`.
     Errors in the scenario or in slave set-up raise (`ScenarioError`, `SlaveError`) before
     anything runs; errors while running end the run with a status in the summary.
     """
+    from orchestrator.realtime import RealTimePacer
+
+    replace = dict(replace or {})
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     stop = system.stop_time if stop_time is None else float(stop_time)
     if not stop > 0:
         raise ScenarioError(f"stop time must be > 0 s, got {stop}")
-    slaves = make_fmu_slaves(system, fmu_dir, replace or {})
-    started = []
+    slaves = make_fmu_slaves(system, fmu_dir, replace)
+    pacer = None
     try:
         for name, slave in slaves.items():
-            slave.setup(0.0, system.components[name].parameters)
-            started.append(slave)
-        master = Master(system, slaves, recorded_references(system), pacer=pacer, progress=progress)
+            slave.setup(0.0, {} if name in replace else system.components[name].parameters)
+        master = Master(system, slaves, recorded_references(system), progress=progress)
+        if real_time or replace:
+            pacer = master.pacer = RealTimePacer(master.macro_step)
         recorder = Recorder(out_dir / "results.csv", master.recorded_signals)
         try:
             outcome = master.run(stop, recorder)
@@ -155,7 +162,8 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
         "macro_step_s": master.macro_step,
         "samples": int(data.shape[0]),
         "versions": versions(),
-        "parameters": {n: c.parameters for n, c in system.components.items()},
+        "parameters": {n: c.parameters for n, c in system.components.items() if n not in replace},
+        "replaced_by_hil": sorted(replace),
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     summary.update(tracking_metrics(system, data[:, 0], signals, units))

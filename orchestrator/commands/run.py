@@ -22,6 +22,14 @@ def add_parser(sub):
                    help="TOML file of [INSTANCE] tables of parameters (e.g. from `pamcosim identify --emit`)")
     p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--real-time", action="store_true", help="pace every macro step to the wall clock")
+    p.add_argument("--plant-port", default=None, metavar="PORT",
+                   help="replace the plant FMU by a HIL rig on PORT (a serial device or a pyserial URL such as "
+                        "socket://host:port); implies --real-time")
+    p.add_argument("--plant-instance", default="plant", metavar="NAME",
+                   help="the component the rig replaces (default: plant)")
+    p.add_argument("--handshake-timeout", type=float, default=5.0,
+                   help="seconds to wait for the rig's HELLO after opening the port (boards that reset on open)")
     p.set_defaults(handler=run)
 
 
@@ -92,6 +100,26 @@ def print_summary(summary: dict, out_dir: Path) -> None:
     print(f"results: {out_dir / 'results.csv'}, {out_dir / 'summary.json'}")
 
 
+def hil_plant(system, instance: str, port: str, fmus: Path, handshake_timeout: float):
+    """A `HilSlave` on `port` that must carry exactly the signals of `instance`'s plant FMU."""
+    from orchestrator.cli import CliError
+    from orchestrator.hil.schema import Schema
+    from orchestrator.hil.slave import HilSlave
+
+    if instance not in system.components:
+        raise CliError(f"--plant-instance {instance!r}: no such component "
+                       f"(components: {', '.join(sorted(system.components))})")
+    component = system.components[instance]
+    fmu = Path(component.fmu) if component.fmu.endswith(".fmu") else fmus / f"{component.fmu}.fmu"
+    if not fmu.is_file():
+        raise CliError(f"FMU not found: {fmu} (run `pamcosim build`; the rig's schema is checked against it)")
+    if component.parameters:
+        print(f"note: the rig has its own parameters; the scenario's {instance} parameters "
+              f"({', '.join(sorted(component.parameters))}) are not applied", file=sys.stderr)
+    return HilSlave(port, Schema.from_model_description(fmu), name=instance, step_size=component.step,
+                    handshake_timeout=handshake_timeout)
+
+
 def run(args) -> int:
     from orchestrator.cli import CliError
     from orchestrator.runner import run_system
@@ -108,10 +136,15 @@ def run(args) -> int:
     if args.stop_time is not None and not args.stop_time > 0:
         raise CliError(f"--stop-time must be > 0 s, got {args.stop_time}")
     out_dir = args.out or Path("runs") / system.name
+    fmus = args.fmu_dir or fmu_dir()
+    replace = {}
     bar = ProgressBar()
     try:
-        result = run_system(system, out_dir, args.fmu_dir or fmu_dir(), stop_time=args.stop_time,
-                            progress=bar, plot=not args.no_plots)
+        if args.plant_port:
+            replace[args.plant_instance] = hil_plant(system, args.plant_instance, args.plant_port, fmus,
+                                                     args.handshake_timeout)
+        result = run_system(system, out_dir, fmus, stop_time=args.stop_time, replace=replace,
+                            real_time=args.real_time, progress=bar, plot=not args.no_plots)
     except (ScenarioError, SlaveError) as error:
         raise CliError(str(error)) from None
     finally:
