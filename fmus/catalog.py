@@ -40,6 +40,7 @@ CATALOG = (
     FmuSource("PamLinkModel", "pam_plant/pam_link_model_fmu.py", ("pam_plant",)),
     FmuSource("SignalSource", "signal_source/signal_source_fmu.py", ("signal_source",)),
     FmuSource("StrPpController", "str_pp_controller/str_pp_controller_fmu.py", ("str_pp_controller",)),
+    FmuSource("PdFfPwmController", "pd_ff_pwm/pd_ff_pwm_controller_fmu.py", ("pd_ff_pwm", "signal_source")),
 )
 
 

@@ -1,0 +1,109 @@
+"""Joint reference trajectories with their first two derivatives (no FMI).
+
+The offline feed-forward of seed 001 needs (theta_d, theta_d', theta_d'') of both joints
+at each controller sample. Two sources:
+
+- `CosineTrajectory`: seed 001 eqs. (33)-(34) as reconstructed in models.md C.1,
+  ``theta_d = start - A (1 - cos(w t))``, derivatives in closed form;
+- `CsvTrajectory`: sampled angles from a CSV file, through a C2 cubic spline
+  (scipy), so the acceleration is defined everywhere.
+
+Angles are rad, rates rad/s, accelerations rad/s^2, times s.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from fmus.signal_source.waveforms import read_csv_column
+
+__all__ = ["SEED001_TRAJECTORY", "CosineTrajectory", "CsvTrajectory"]
+
+#: models.md C.1: (start [deg], amplitude [deg]) of joints 1 and 2 and w [rad/s]
+SEED001_TRAJECTORY = {"joint1": (123.0, 15.0), "joint2": (8.0, 20.0), "angular_frequency": math.pi / 2.0}
+
+
+class CosineTrajectory:
+    """``theta_i(t) = start_i - A_i (1 - cos(w t))`` for both joints (models.md C.1).
+
+    Parameters
+    ----------
+    starts, amplitudes : pair of float
+        Angle at t = 0 and amplitude of each joint [rad].
+    angular_frequency : float
+        w [rad/s], > 0.
+    """
+
+    def __init__(self, starts, amplitudes, angular_frequency: float) -> None:
+        values = [float(v) for v in (*starts, *amplitudes, angular_frequency)]
+        names = ("joint1_trajectory_start", "joint2_trajectory_start", "joint1_trajectory_amplitude",
+                 "joint2_trajectory_amplitude", "trajectory_angular_frequency")
+        for name, value in zip(names, values):
+            if not math.isfinite(value):
+                raise ValueError(f"parameter {name!r} must be finite, got {value!r}")
+        if not values[4] > 0.0:
+            raise ValueError(f"parameter 'trajectory_angular_frequency' must be > 0 rad/s, got {values[4]!r}")
+        self.starts = tuple(values[0:2])
+        self.amplitudes = tuple(values[2:4])
+        self.angular_frequency = values[4]
+
+    def sample(self, t: float):
+        """((theta1, theta2), (rate1, rate2), (acceleration1, acceleration2)) at time `t` [s]."""
+        w = self.angular_frequency
+        c, s = math.cos(w * t), math.sin(w * t)
+        angles = tuple(start - a * (1.0 - c) for start, a in zip(self.starts, self.amplitudes))
+        rates = tuple(-a * w * s for a in self.amplitudes)
+        accelerations = tuple(-a * w * w * c for a in self.amplitudes)
+        return angles, rates, accelerations
+
+
+class CsvTrajectory:
+    """Joint angles read from a CSV file and interpolated by a C2 cubic spline (scipy).
+
+    The file has a header row with the columns ``time`` [s], ``joint1_angle`` and
+    ``joint2_angle`` (in `unit`); other columns are ignored. Times must increase
+    strictly; at least 4 rows. scipy's "not-a-knot" end conditions reproduce a cubic
+    exactly.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    unit : str
+        ``deg`` or ``rad``: unit of the angle columns.
+
+    Attributes
+    ----------
+    start_time, end_time : float
+        First and last time of the file [s]; `sample` holds the end angles at rest outside.
+    """
+
+    def __init__(self, path, unit: str = "deg") -> None:
+        if unit not in ("deg", "rad"):
+            raise ValueError(f"parameter 'trajectory_unit' must be 'deg' or 'rad', got {unit!r}")
+        try:
+            times, joint1 = read_csv_column(Path(path), "time", "joint1_angle")
+            _, joint2 = read_csv_column(Path(path), "time", "joint2_angle")
+        except ValueError as error:
+            raise ValueError(f"parameter 'trajectory_file': {error}") from None
+        if len(times) < 4:
+            raise ValueError(f"parameter 'trajectory_file': {path} needs at least 4 data rows, got {len(times)}")
+        factor = math.pi / 180.0 if unit == "deg" else 1.0
+        self._splines = [CubicSpline(times, np.array(angles) * factor) for angles in (joint1, joint2)]
+        self._derivatives = [(s, s.derivative(1), s.derivative(2)) for s in self._splines]
+        self.start_time = float(times[0])
+        self.end_time = float(times[-1])
+
+    def sample(self, t: float):
+        """((theta1, theta2), (rate1, rate2), (acceleration1, acceleration2)) at time `t` [s].
+
+        Outside [start_time, end_time] the end angles are held at rest.
+        """
+        if t < self.start_time or t > self.end_time:
+            held = self.start_time if t < self.start_time else self.end_time
+            return tuple(float(s(held)) for s in self._splines), (0.0, 0.0), (0.0, 0.0)
+        values = [(float(s(t)), float(d(t)), float(dd(t))) for s, d, dd in self._derivatives]
+        return (values[0][0], values[1][0]), (values[0][1], values[1][1]), (values[0][2], values[1][2])
