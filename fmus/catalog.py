@@ -1,7 +1,9 @@
 """Every FMU pam-cosim builds: model name -> wrapper script and the core packages it bundles.
 
 Adding an FMU = one entry here. Each FMU bundles `fmus/__init__.py`, `fmus/fmu_base.py`,
-`fmus/common/` and the listed packages, so it runs from its own resources folder.
+`fmus/common/` and the packages listed by every entry (see `orchestrator.fmu_build.stage_package`:
+the first pam-cosim FMU a process loads provides `fmus` to all), so it runs from its own
+resources folder.
 Wrapper script names must be unique (all pythonfmu FMUs share one interpreter).
 """
 from __future__ import annotations
@@ -23,7 +25,7 @@ class FmuSource:
     script : str
         Wrapper script, relative to the `fmus` package.
     packages : tuple of str
-        Sub-packages of `fmus` bundled besides `common`.
+        Sub-packages of `fmus` the FMU's code imports besides `common`.
     """
 
     model_name: str

@@ -18,12 +18,21 @@ def _ignore(directory, names):
 
 
 def stage_package(source: FmuSource, stage: Path) -> Path:
-    """Copy the parts of `fmus` that `source` needs into `stage/fmus` and return that path."""
+    """Copy `fmus` into `stage/fmus` and return that path.
+
+    Every FMU gets `common` and the packages of *every* catalog entry, not only its own:
+    all pythonfmu FMUs in one process share `sys.modules`, so the first pam-cosim FMU a
+    process loads provides the `fmus` package to all the others. With only its own
+    packages, the next FMU fails to instantiate (``No module named fmus.pam_plant...``).
+    """
     package = stage / "fmus"
     package.mkdir(parents=True)
     for name in ("__init__.py", "fmu_base.py"):
         shutil.copy2(FMUS_DIR / name, package / name)
-    for sub in ("common",) + tuple(source.packages):
+    subpackages = ["common"]
+    for entry in tuple(CATALOG) + (source,):
+        subpackages.extend(p for p in entry.packages if p not in subpackages)
+    for sub in subpackages:
         shutil.copytree(FMUS_DIR / sub, package / sub, ignore=_ignore)
     return package
 

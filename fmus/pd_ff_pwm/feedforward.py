@@ -150,8 +150,8 @@ class FeedforwardModel:
             (P1, P2 [bar g], eps1, eps2 [-], F1, F2 [N]); not checked (see `problem`).
         """
         eps1, eps2, force1, force2 = self.required_forces(angles, rates, accelerations)
-        pressure1 = dmsp_pressure_for_force(force1, eps1, self.coefficients)
-        pressure2 = dmsp_pressure_for_force(force2, eps2, self.coefficients)
+        pressure1 = float(dmsp_pressure_for_force(force1, eps1, self.coefficients))
+        pressure2 = float(dmsp_pressure_for_force(force2, eps2, self.coefficients))
         return pressure1, pressure2, eps1, eps2, force1, force2
 
     def problem(self, joint: int, pressure: float, contraction: float, force: float) -> str | None:

@@ -8,7 +8,7 @@ from pathlib import Path
 from orchestrator.paths import fmu_dir
 
 #: the scenario `pamcosim run` and `make run` use when none is named
-DEFAULT_SCENARIO = "link-prbs"
+DEFAULT_SCENARIO = "pdff-spring-gear"
 
 
 def add_parser(sub):
