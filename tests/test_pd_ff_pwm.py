@@ -22,7 +22,7 @@ def seed001_regulator(**changes):
                     inlet_alpha=[0.2, 0.4, 0.7, 1.1, 1.3, 1.5, 2.0, 2.2, 2.5, 2.8],
                     exhaust_alpha=[-0.3, -0.5, -0.9, -1.4, -1.7, -1.9, -2.6, -2.9, -3.2, -3.6],
                     inlet_beta=1.92, exhaust_beta=1.8, supply_pressure=SUPPLY_BAR, atmospheric_pressure=P_ATM_BAR,
-                    dead_time=0.002, pwm_period=0.02, tolerance_band=0.05)
+                    valve_dead_time=0.002, pwm_period=0.02, tolerance_band=0.05)
     settings.update(changes)
     return PressureRegulator(**settings)
 
@@ -182,7 +182,7 @@ def test_valve_rules_one_valve_minimum_duty_and_tolerance_band():
     (dict(inlet_alpha=[0.2, 0.4, 0.3, 1.1, 1.3, 1.5, 2.0, 2.2, 2.5, 2.8]), "inlet_alpha"),
     (dict(exhaust_alpha=[0.3] * 10), "exhaust_alpha"),
     (dict(k_inner=-1.0), "k_inner"),
-    (dict(dead_time=0.03), "dead_time"),
+    (dict(valve_dead_time=0.03), "valve_dead_time"),
     (dict(duty_grid=[0.1, 0.2]), "inlet_alpha"),
 ])
 def test_regulator_refuses_invalid_parameters_naming_them(changes, name):

@@ -207,7 +207,7 @@ class PdFfPwmController:
             exhaust_alpha=[values[f"exhaust_alpha_{i + 1}"] for i in range(len(SEED001_EXHAUST_ALPHA))],
             inlet_beta=values["inlet_beta"], exhaust_beta=values["exhaust_beta"],
             supply_pressure=self._supply, atmospheric_pressure=self._atmosphere,
-            dead_time=values["valve_dead_time"], pwm_period=values["pwm_period"],
+            valve_dead_time=values["valve_dead_time"], pwm_period=values["pwm_period"],
             tolerance_band=values["tolerance_band"] / PASCAL_PER_BAR) for j in (1, 2))
         self.model = FeedforwardModel(
             mechanism={_MECHANISM_NAMES[k]: v for k, v in given.items() if k in _MECHANISM_NAMES},

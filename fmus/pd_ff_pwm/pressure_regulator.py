@@ -60,7 +60,7 @@ class PressureRegulator:
         Gauge supply pressure [bar].
     atmospheric_pressure : float
         Absolute ambient pressure [bar].
-    dead_time, pwm_period : float
+    valve_dead_time, pwm_period : float
         Valve dead time td and PWM period T [s]: a nonzero duty is at least td/T (31).
     tolerance_band : float
         delta of eq. (32) [bar]: valves closed while |p_ref - p| <= delta.
@@ -73,10 +73,10 @@ class PressureRegulator:
 
     def __init__(self, k_inner: float, duty_grid: Sequence[float], inlet_alpha: Sequence[float],
                  exhaust_alpha: Sequence[float], inlet_beta: float, exhaust_beta: float,
-                 supply_pressure: float, atmospheric_pressure: float, dead_time: float,
+                 supply_pressure: float, atmospheric_pressure: float, valve_dead_time: float,
                  pwm_period: float, tolerance_band: float) -> None:
         checks = (("k_inner", k_inner, 0.0), ("inlet_beta", inlet_beta, None),
-                  ("exhaust_beta", exhaust_beta, None), ("dead_time", dead_time, 0.0),
+                  ("exhaust_beta", exhaust_beta, None), ("valve_dead_time", valve_dead_time, 0.0),
                   ("tolerance_band", tolerance_band, 0.0))
         for name, value, minimum in checks:
             if not math.isfinite(value) or (minimum is not None and value < minimum):
@@ -86,8 +86,8 @@ class PressureRegulator:
                             ("pwm_period", pwm_period)):
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"parameter {name!r} must be finite and > 0, got {value!r}")
-        if dead_time >= pwm_period:
-            raise ValueError(f"parameter 'dead_time' = {dead_time!r} s must be shorter than "
+        if valve_dead_time >= pwm_period:
+            raise ValueError(f"parameter 'valve_dead_time' = {valve_dead_time!r} s must be shorter than "
                              f"'pwm_period' = {pwm_period!r} s")
         grid = _check_table("duty_grid", duty_grid, 1.0)
         if grid[-1] > 1.0:
@@ -104,7 +104,7 @@ class PressureRegulator:
         self.supply_pressure = float(supply_pressure)
         self.atmospheric_pressure = float(atmospheric_pressure)
         self.supply_absolute = self.supply_pressure + self.atmospheric_pressure
-        self.minimum_duty = float(dead_time) / float(pwm_period)
+        self.minimum_duty = float(valve_dead_time) / float(pwm_period)
         self.tolerance_band = float(tolerance_band)
         # tables through the origin, as magnitudes: |u| = [0, grid], |alpha| = [0, table]
         self._duty = [0.0] + grid
