@@ -16,6 +16,7 @@ from fmpy import extract, read_model_description
 import fmpy
 from orchestrator.archive import UnsafeArchiveError, check_archive
 from orchestrator.fmu_slave import FmuSlave
+from orchestrator.master import common_step
 from orchestrator.runner import run_system
 from orchestrator.ssp import export_ssp, read_ssp, remove_extraction, validate_ssp
 from orchestrator.system import load_scenario, scenario_names
@@ -54,10 +55,11 @@ def test_libcosim_matches_our_jacobi_master(fmu_dir, name):
     pytest.importorskip("libcosimpy")
     from orchestrator.crosscheck import crosscheck
 
-    report = crosscheck(load_scenario(name), fmu_dir, stop_time=5.0)
+    system = load_scenario(name)
+    report = crosscheck(system, fmu_dir, stop_time=5.0)
     # bound of the issue: 1e-9 relative in the matching (Jacobi) mode; measured: 0
     assert report["max_relative_deviation"] <= 1e-9, report
-    assert report["steps"] == 500
+    assert report["steps"] == round(5.0 / common_step([c.step for c in system.components.values()]))
 
 
 def test_archive_with_parent_member_is_refused_before_extraction(fmu_dir, tmp_path):
