@@ -38,8 +38,9 @@ _INF = math.inf
 
 #: the controller's model beyond the mechanism: PAM law, friction estimates, limits
 MODEL_PARAMETERS = (
-    *(Parameter(f"pam_coefficient_a{i + 1}", "1", f"a{i + 1} of seed 001 eq. (1), Table 3 (N, N/bar)",
-                float(TABLE3_COEFFICIENTS[i])) for i in range(8)),
+    # a2, a4, a6 form F1 [N/bar], the others F0 [N]
+    *(Parameter(f"pam_coefficient_a{i + 1}", "N/bar" if i in (1, 3, 5) else "N",
+                f"a{i + 1} of seed 001 eq. (1), Table 3", float(TABLE3_COEFFICIENTS[i])) for i in range(8)),
     Parameter("joint1_viscous_friction", "N.m.s/rad", "b1 the feed-forward compensates", 0.01, 0.0),
     Parameter("joint2_viscous_friction", "N.m.s/rad", "b2 the feed-forward compensates", 0.01, 0.0),
     Parameter("joint1_coulomb_friction", "N.m", "tau_c1 the feed-forward compensates", 0.01, 0.0),

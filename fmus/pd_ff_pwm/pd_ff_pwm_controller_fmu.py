@@ -9,7 +9,7 @@ from fmus.pd_ff_pwm.feedforward import MODEL_PARAMETERS
 from pythonfmu import DefaultExperiment
 
 #: units of the core's parameter tables that are not FMU units: declared unit, shown in the description
-_FMU_UNIT = {"bar/deg": "1", "bar.s/deg": "1", "kg m2": "kg.m2"}
+_FMU_UNIT = {"bar/deg": "1", "bar.s/deg": "1"}
 
 _MEASUREMENTS = ("joint1_angle", "joint2_angle", "pam1_pressure", "pam2_pressure")
 _DEMANDS = {"inputs": ("joint1_angle_demand", "joint2_angle_demand"),
