@@ -45,6 +45,7 @@ UNITS: Dict[str, tuple] = {
     "m3": ({"m": 3}, [("ml", 1e6)]),
     "kg": ({"kg": 1}, []),
     "1": ({}, [("%", 100.0)]),
+    "1/s": ({"s": -1}, []),   # controller gains and valve-model rates
     # physical parameters of the PAM plants
     "m2": ({"m": 2}, []),
     "m/s": ({"m": 1, "s": -1}, []),
