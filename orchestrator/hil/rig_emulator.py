@@ -352,6 +352,10 @@ class RigEmulator:
     boot_s : float
         After start and after a reset the rig ignores the line for this long
         [s], like a board in its boot loader, then sends its boot HELLO.
+    pre_positioned : bool
+        The plant holds its initial state until the first COMMAND, as a rig that its
+        operator has set up at the experiment's start (pressures charged, arm placed).
+        Without it the plant runs from boot under the safe inputs.
     faults : sequence of FaultSpec
         Faults to inject.
     seed : int, optional
@@ -376,6 +380,7 @@ class RigEmulator:
         watchdog_periods: int = 4,
         latency_s: float = 0.0,
         boot_s: float = 0.0,
+        pre_positioned: bool = False,
         faults: Sequence[FaultSpec] = (),
         seed: int | None = None,
         events: Callable[[dict], None] | None = None,
@@ -395,6 +400,7 @@ class RigEmulator:
         self.watchdog_periods = watchdog_periods
         self.latency_s = latency_s
         self.boot_ticks = round(boot_s / tick_s)
+        self._held = pre_positioned  # cleared by the first COMMAND
         self.counters = RigCounters()
         self.schema = plant.schema
         self._events = events or _print_event
@@ -487,7 +493,7 @@ class RigEmulator:
             self._receive_bytes(data)
 
     def _control_tick(self) -> None:
-        if not self._plant_failed:
+        if not self._plant_failed and not self._held:
             try:
                 self._outputs = tuple(self.plant.step(self.tick_s, self._applied))
             except (ValueError, ArithmeticError) as error:
@@ -615,6 +621,7 @@ class RigEmulator:
         self.counters.commands += 1
         if self.state == ARMED:
             self.report("first_command", seq=seq)
+            self._held = False
         session.seq = seq
         session.last_command_tick = self._tick
         self.state = RUNNING
@@ -726,6 +733,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--latency", type=float, default=0.0, help="added to every frame the rig sends [ms]"
     )
     parser.add_argument(
+        "--pre-positioned", action="store_true",
+        help="hold the plant at its initial state until the first COMMAND (a rig set up by its operator)",
+    )
+    parser.add_argument(
         "--boot-time", type=float, default=0.0,
         help="the rig ignores the line this long after start and after a reset [s]",
     )
@@ -790,6 +801,7 @@ def run(args: argparse.Namespace) -> int:
             watchdog_periods=args.watchdog_periods,
             latency_s=args.latency * 1e-3,
             boot_s=args.boot_time,
+            pre_positioned=args.pre_positioned,
             faults=args.fault,
             seed=args.seed,
         )
