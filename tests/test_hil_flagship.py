@@ -57,3 +57,23 @@ def test_flagship_against_the_rig_emulator_tracks_like_the_simulation(fmu_dir, t
     for joint in ("joint1", "joint2"):
         difference = abs(real["tracking"][joint]["rmse_deg"] - sim["tracking"][joint]["rmse_deg"])
         assert difference <= 0.3, (joint, real["tracking"][joint], sim["tracking"][joint])
+
+
+def test_identification_experiment_runs_on_the_rig(fmu_dir, tmp_path):
+    """`pamcosim identify --plant-port`: the PRBS experiment through the HIL adapter."""
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "rig-emulator", "--plant", "link",
+                             "--watchdog-periods", "20"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        port = proc.stdout.readline().strip()
+        env = dict(os.environ, PAMCOSIM_FMU_DIR=str(fmu_dir))
+        done = run_cli("identify", "--plant", "link", "--joint", "1", "--duration", "4", "--methods", "ls_arx",
+                       "oe_arx", "--plant-port", port, "--out", str(tmp_path), env=env)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    assert done.returncode == 0, done.stderr
+    report = json.loads((tmp_path / "identification.json").read_text())
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["replaced_by_hil"] == ["plant"] and summary["hil"]["plant"]["steps"] == 400
+    # the rig's link model is the Fig. 9 TF: the fitted OE model must explain most of it
+    assert report["models"]["oe_arx"]["val_sim_fit_pct"] > 50.0

@@ -45,6 +45,8 @@ def add_parser(sub):
     p.add_argument("--params", type=Path, action="append", default=[], metavar="FILE",
                    help="TOML file with a [plant] table of parameters")
     p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")
+    p.add_argument("--plant-port", default=None, metavar="PORT",
+                   help="run the experiment on a HIL rig at PORT instead of the plant FMU (real time)")
     p.set_defaults(handler=run)
 
 
@@ -121,7 +123,12 @@ def run(args) -> int:
         out_dir = args.out or Path("runs") / system.name
         bar = ProgressBar()
         try:
-            record = run_experiment(system, out_dir, args.fmu_dir or fmu_dir(), progress=bar)
+            rig = None
+            if args.plant_port:
+                from orchestrator.commands.run import hil_plant
+
+                rig = hil_plant(system, "plant", args.plant_port, args.fmu_dir or fmu_dir(), 5.0)
+            record = run_experiment(system, out_dir, args.fmu_dir or fmu_dir(), progress=bar, rig=rig)
         except (ScenarioError, SlaveError, RuntimeError) as error:
             raise CliError(str(error)) from None
         finally:
