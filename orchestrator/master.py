@@ -120,9 +120,9 @@ class Master:
         spans = {}
         for name, slave in self.slaves.items():
             spans[name] = (position, position + len(slave.outputs))
-            for signal in slave.outputs:
-                index[f"{name}.{signal.name}"] = position
-                signals[f"{name}.{signal.name}"] = signal
+            for output in slave.outputs:
+                index[f"{name}.{output.name}"] = position
+                signals[f"{name}.{output.name}"] = output
                 position += 1
         feeds = dict((dst, src) for src, dst in system.connections)
         constants = []
@@ -137,19 +137,19 @@ class Master:
                     raise ScenarioError(f"{system.name}: {dst} is not an input of {name} "
                                         f"(inputs: {', '.join(declared)})")
             gather = []
-            for signal in slave.inputs:
-                ref = f"{name}.{signal.name}"
+            for wanted in slave.inputs:
+                ref = f"{name}.{wanted.name}"
                 if ref in feeds:
                     src = feeds[ref]
                     if src not in index:
                         raise ScenarioError(f"{system.name}: {src} (connected to {ref}) is not an output")
-                    if signals[src].unit != signal.unit:
+                    if signals[src].unit != wanted.unit:
                         raise ScenarioError(f"{system.name}: unit mismatch {src} [{signals[src].unit}] -> "
-                                            f"{ref} [{signal.unit}]")
+                                            f"{ref} [{wanted.unit}]")
                     gather.append(index[src])
                 else:
                     gather.append(len(constants))  # resolved below
-                    constants.append((len(self.ports), len(gather) - 1, signal.start))
+                    constants.append((len(self.ports), len(gather) - 1, wanted.start))
             every = int(round(slave.step_size / self.macro_step))
             self.ports.append(_Port(slave, every, np.array(gather, dtype=np.intp), *spans[name]))
         self.values = np.zeros(position + len(constants))

@@ -22,7 +22,6 @@ import bisect
 import csv
 import math
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 from scipy.signal import max_len_seq
