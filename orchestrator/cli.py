@@ -6,7 +6,7 @@ import argparse
 import importlib
 import sys
 
-VERBS = ("build", "validate", "scenarios", "run", "identify", "export-ssp", "crosscheck")
+VERBS = ("build", "validate", "scenarios", "run", "report", "identify", "export-ssp", "crosscheck")
 
 
 class CliError(Exception):

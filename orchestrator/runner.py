@@ -79,6 +79,11 @@ def recorded_references(system: System) -> list[str]:
     for plot in system.plots:
         for ref in plot.get("signals", []):
             add(ref)
+    for section in system.estimates:
+        for ref in section.signals:
+            add(ref)
+    for section in system.saturation:
+        add(section.signal)
     for name, component in system.components.items():
         for signal in component.record:
             add(f"{name}.{signal}")
@@ -159,53 +164,152 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     summary.update(tracking_metrics(system, data[:, 0], signals, units))
+    summary.update(estimate_metrics(system, data[:, 0], signals, units))
+    summary.update(saturation_metrics(system, data[:, 0], signals, units))
     if pacer is not None:
         summary["real_time"] = pacer.summary()
     for slave in slaves.values():
         statistics = getattr(slave, "statistics", None)
         if callable(statistics):
             summary.setdefault("hil", {})[slave.name] = statistics()
-    (out_dir / "summary.json").write_text(json.dumps(_finite(summary), indent=2) + "\n")
+    (out_dir / "summary.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
     result = RunResult(data[:, 0], signals, units, summary, out_dir)
     if plot and data.shape[0] > 1:
         result.figures = write_plots(system, result)
     return result
 
 
+def _after(time_s: np.ndarray, after: float) -> np.ndarray:
+    """Mask of the samples with t >= after (to 1 ps)."""
+    return time_s >= after - 1e-12
+
+
+def _between(time_s: np.ndarray, window: tuple) -> np.ndarray:
+    """Mask of the samples with t0 <= t <= t1 (to 1 ps)."""
+    return (time_s >= window[0] - 1e-12) & (time_s <= window[1] + 1e-12)
+
+
+def _window_s(time_s: np.ndarray, after: float) -> list:
+    return [float(after), float(time_s[-1]) if time_s.size else None]
+
+
+def _unit_key(signal: Signal) -> str:
+    return signal.shown_unit.replace("/", "_per_")
+
+
 def tracking_metrics(system: System, time_s: np.ndarray, signals: dict, units: dict) -> dict:
     """``tracking`` / ``pressure_tracking`` sections: rmse, max |e|, overshoot per tracked signal.
 
     Keys carry the display unit (``rmse_deg``, ``rmse_bar``); metrics use the samples with
-    t >= `after` of the tracked entry (stated in ``window_s``).
+    t >= `after` of the tracked entry (stated in ``window_s``). With an ``overshoot_window``
+    the overshoot is taken over that window only; with a ``hold_window`` [t0, t1] (a hold
+    of the reference) the entry adds ``hold_mean_error_<unit>`` = mean of r - y over it (the
+    offset) and ``hold_max_abs_error_<unit>`` = max |r - y| over it.
     """
     sections: dict = {}
     for tracked in system.tracking:
         measured = units[tracked.measured]
         factor = measured.display_factor
-        unit = measured.shown_unit.replace("/", "_per_")
-        mask = time_s >= tracked.after - 1e-12
+        unit = _unit_key(measured)
+        mask = _after(time_s, tracked.after)
         r = signals[tracked.reference][mask] * factor
         y = signals[tracked.measured][mask] * factor
-        if tracked.overshoot_window:
-            t0, t1 = tracked.overshoot_window
-            in_window = (time_s >= t0 - 1e-12) & (time_s <= t1 + 1e-12)
-        else:
-            in_window = mask
+        in_window = _between(time_s, tracked.overshoot_window) if tracked.overshoot_window else mask
         entry = {
             f"rmse_{unit}": metrics.rmse(r, y),
             f"max_abs_error_{unit}": metrics.max_abs_error(r, y),
             "overshoot_pct": metrics.overshoot_pct(signals[tracked.reference][in_window] * factor,
                                                    signals[tracked.measured][in_window] * factor),
-            "window_s": [float(tracked.after), float(time_s[-1]) if time_s.size else None],
+            "window_s": _window_s(time_s, tracked.after),
             "reference": tracked.reference,
             "measured": tracked.measured,
         }
         if tracked.overshoot_window:
             entry["overshoot_window_s"] = list(tracked.overshoot_window)
+        if tracked.hold_window:
+            hold = _between(time_s, tracked.hold_window)
+            r_hold, y_hold = signals[tracked.reference][hold] * factor, signals[tracked.measured][hold] * factor
+            entry[f"hold_mean_error_{unit}"] = metrics.mean_error(r_hold, y_hold)
+            entry[f"hold_max_abs_error_{unit}"] = metrics.max_abs_error(r_hold, y_hold)
+            entry["hold_window_s"] = list(tracked.hold_window)
         sections.setdefault(tracked.group, {})[tracked.name] = entry
     for group in sections:
         sections[group]["note"] = "metrics over window_s of each entry (samples with t >= window start)"
     return sections
+
+
+def estimate_metrics(system: System, time_s: np.ndarray, signals: dict, units: dict) -> dict:
+    """``estimates`` section: one entry per ``[estimates.<name>]`` of the scenario.
+
+    Over the samples with t >= `after`, with theta(k) the row of the entry's signals at
+    sample k (display units) and theta_ref its ``reference`` (or, without one, the mean of
+    each signal over the window, written ``"reference": "window mean"``):
+
+    - ``parameter_rms_deviation``: sqrt(mean over samples and signals of (theta - theta_ref)^2),
+      `metrics.parameter_rms_deviation` (models.md A.9 "param RMS dev");
+    - ``max_abs_deviation``: max over samples and signals of |theta - theta_ref|;
+    - with a reference: ``relative_error_final`` = ||theta(end) - theta_ref|| / ||theta_ref||
+      and ``relative_error_max`` (its largest value in the window), and with a
+      ``settle_tolerance`` ``settling_time_s``, the first time from which that relative
+      error stays <= the tolerance to the end (`metrics.settling_time`; null: not settled).
+    """
+    entries: dict = {}
+    for section in system.estimates:
+        mask = _after(time_s, section.after)
+        theta = np.column_stack([signals[ref][mask] * units[ref].display_factor for ref in section.signals])
+        entry = {
+            "parameter_rms_deviation": metrics.parameter_rms_deviation(theta, section.reference),
+            "max_abs_deviation": metrics.max_abs_parameter_deviation(theta, section.reference),
+        }
+        if section.reference is not None and theta.shape[0]:
+            relative = metrics.relative_parameter_error(theta, section.reference)
+            entry["relative_error_final"] = float(relative[-1])
+            entry["relative_error_max"] = float(relative.max())
+            if section.settle_tolerance is not None:
+                settled = metrics.settling_time(time_s[mask], relative, section.settle_tolerance)
+                entry["settling_time_s"] = settled if math.isfinite(settled) else None
+                entry["settle_tolerance"] = section.settle_tolerance
+        entry["reference"] = "given" if section.reference is not None else "window mean"
+        entry["reference_values"] = (list(section.reference) if section.reference is not None
+                                     else theta.mean(axis=0).tolist())
+        entry["window_s"] = _window_s(time_s, section.after)
+        entry["signals"] = list(section.signals)
+        entries[section.name] = entry
+    if not entries:
+        return {}
+    entries["note"] = ("over window_s: parameter_rms_deviation = sqrt(mean over samples and signals of "
+                       "(estimate - reference)^2); relative errors use Euclidean norms over the signals")
+    return {"estimates": entries}
+
+
+def saturation_metrics(system: System, time_s: np.ndarray, signals: dict, units: dict) -> dict:
+    """``saturation`` section: one entry per ``[saturation.<name>]`` of the scenario.
+
+    Over the samples with t >= `after`, on the signal in its display unit:
+    ``saturated_fraction`` (share of samples within `tolerance` of `low` or `high`,
+    `metrics.saturated_fraction`; default tolerance 1e-9 (high - low)) and
+    ``total_variation_<unit>`` = sum |u(k+1) - u(k)| (`metrics.total_variation`).
+    """
+    entries: dict = {}
+    for section in system.saturation:
+        signal = units[section.signal]
+        mask = _after(time_s, section.after)
+        u = signals[section.signal][mask] * signal.display_factor
+        tolerance = section.tolerance if section.tolerance is not None else 1e-9 * (section.high - section.low)
+        entries[section.name] = {
+            "saturated_fraction": metrics.saturated_fraction(u, section.low, section.high, tolerance),
+            f"total_variation_{_unit_key(signal)}": metrics.total_variation(u),
+            "low": section.low,
+            "high": section.high,
+            "tolerance": tolerance,
+            "window_s": _window_s(time_s, section.after),
+            "signal": section.signal,
+        }
+    if not entries:
+        return {}
+    entries["note"] = ("over window_s: saturated_fraction = share of samples at low or high (within tolerance); "
+                       "total_variation = sum of |u(k+1) - u(k)|")
+    return {"saturation": entries}
 
 
 def write_plots(system: System, result: RunResult) -> list[Path]:
@@ -228,12 +332,12 @@ def write_plots(system: System, result: RunResult) -> list[Path]:
     return figures
 
 
-def _finite(value):
+def json_safe(value):
     """JSON has no inf/NaN: write them as strings."""
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)
     if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
+        return {k: json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
+        return [json_safe(v) for v in value]
     return value

@@ -4,12 +4,14 @@ An exported archive holds ``SystemStructure.ssd`` (version 1.0: components, conn
 with units, connections, inline parameter bindings per component, the default
 experiment) and the FMUs under ``resources/``. What SSP 1.0 cannot express (each
 component's communication step, the master mode and Gauss-Seidel order, tracked signals,
-figures) travels in an annotation of type ``org.pam-cosim.scenario`` (JSON); another tool
-ignores it, our master reads it back, so a scenario and its export give identical results.
+metrics sections, figures) travels in an annotation of type ``org.pam-cosim.scenario``
+(JSON); another tool ignores it, our master reads it back, so a scenario and its export
+give identical results.
 """
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import tempfile
 import zipfile
@@ -19,7 +21,7 @@ from xml.etree import ElementTree as ET
 from fmpy import read_model_description
 
 from orchestrator.archive import check_archive
-from orchestrator.system import Component, ScenarioError, System, Tracked
+from orchestrator.system import Component, EstimateMetrics, SaturationMetrics, ScenarioError, System, Tracked
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -44,7 +46,10 @@ def _q(ns, tag):
 
 def _value_text(kind: str, value) -> str:
     if kind == "Real":
-        return repr(float(value))
+        number = float(value)
+        if math.isinf(number):  # xs:double spells infinity INF (Python's float() reads it back)
+            return "INF" if number > 0 else "-INF"
+        return repr(number)
     if kind == "Integer":
         return str(int(value))
     if kind == "Boolean":
@@ -64,8 +69,12 @@ def build_ssd(system: System, fmu_paths: dict) -> ET.Element:
             owner, signal = system.signal_owner(ref)
             needed[owner].add(signal)
     annotation = {"steps": {}, "mode": system.mode, "order": system.order, "sources": system.sources,
-                  "tracking": [vars(t) | {"overshoot_window": list(t.overshoot_window) if t.overshoot_window else None}
+                  "tracking": [vars(t) | {"overshoot_window": list(t.overshoot_window) if t.overshoot_window else None,
+                                          "hold_window": list(t.hold_window) if t.hold_window else None}
                                for t in system.tracking],
+                  "estimates": [vars(e) | {"reference": list(e.reference) if e.reference else None}
+                                for e in system.estimates],
+                  "saturation": [vars(s) for s in system.saturation],
                   "plots": system.plots, "description": system.description,
                   "record": {n: c.record for n, c in system.components.items()}}
     for name, component in system.components.items():
@@ -184,11 +193,15 @@ def read_ssp(path: Path, extract_to: Path | None = None) -> System:
         connections.append((f"{c.get('startElement')}.{c.get('startConnector')}",
                             f"{c.get('endElement')}.{c.get('endConnector')}"))
     tracking = [Tracked(t["name"], t["reference"], t["measured"], t["control"], t["after"], t["group"],
-                        tuple(t["overshoot_window"]) if t.get("overshoot_window") else None)
+                        tuple(t["overshoot_window"]) if t.get("overshoot_window") else None,
+                        tuple(t["hold_window"]) if t.get("hold_window") else None)
                 for t in extra.get("tracking", [])]
+    estimates = [EstimateMetrics(e["name"], list(e["signals"]), tuple(e["reference"]) if e["reference"] else None,
+                                 e["after"], e["settle_tolerance"]) for e in extra.get("estimates", [])]
+    saturation = [SaturationMetrics(**s) for s in extra.get("saturation", [])]
     return System(root.get("name"), extra.get("description", ""), stop_time, extra.get("mode", "gauss-seidel"),
                   components, dict(extra.get("sources", {})), connections, list(extra.get("order", [])), tracking,
-                  list(extra.get("plots", [])), path)
+                  list(extra.get("plots", [])), path, estimates, saturation)
 
 
 def remove_extraction(system: System) -> None:

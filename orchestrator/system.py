@@ -29,10 +29,30 @@ A scenario is a TOML file (``orchestrator/scenarios/<name>.toml``), declarative 
     after = 2.0                 # metrics window starts here [s]
     overshoot_window = [0.0, 10.0]  # optional: overshoot over the first rise and hold only
 
+    hold_window = [9.0, 10.0]   # optional: mean and max error over a hold of the reference
+
+    [estimates.link1]           # parameter-estimate metrics in summary.json
+    signals = ["controller.a1_estimate", "controller.a2_estimate",
+               "controller.b1_estimate", "controller.b2_estimate"]
+    reference = [-1.937396, 0.938596, 1.500267, -1.487565]  # optional: true values
+    after = 0.0                 # metrics window starts here [s]
+    settle_tolerance = 0.01     # optional: settling time of the relative error (needs reference)
+
+    [saturation.link1]          # how much a control signal sits at its limits
+    signal = "controller.valve_voltage"
+    low = 4.5                   # limits in the signal's display unit
+    high = 5.5
+    after = 0.0                 # window start [s]
+    tolerance = 1e-9            # optional [display unit], default 1e-9 (high - low)
+
     [[plots]]                   # extra figures
     file = "estimates.png"
     title = "..."
     signals = ["controller.a1_estimate", ...]
+
+Every metrics section computes over the samples with t >= `after` to the end of the run,
+in the signals' display units (those of results.csv); the definitions are in
+`orchestrator.metrics` and the summary keys in `orchestrator.runner`.
 
 A source is an ordinary component (FMU ``SignalSource``), so a system is complete as an
 SSP file; ``reference`` names its output (``reference.angle`` for a ``deg`` source).
@@ -76,6 +96,31 @@ class Tracked:
     after: float = 0.0
     group: str = "tracking"
     overshoot_window: tuple | None = None  # [t0, t1] for overshoot_pct (default: the metrics window)
+    hold_window: tuple | None = None  # [t0, t1]: mean error (offset) and max |error| over a hold
+
+
+@dataclass
+class EstimateMetrics:
+    """An ``[estimates.<name>]`` section: parameter estimates judged against a reference
+    (true values) or, without one, against their own mean over the window."""
+
+    name: str
+    signals: list
+    reference: tuple | None = None
+    after: float = 0.0
+    settle_tolerance: float | None = None
+
+
+@dataclass
+class SaturationMetrics:
+    """A ``[saturation.<name>]`` section: saturated fraction and total variation of a control signal."""
+
+    name: str
+    signal: str
+    low: float
+    high: float
+    after: float = 0.0
+    tolerance: float | None = None  # None: 1e-9 (high - low)
 
 
 @dataclass
@@ -91,6 +136,8 @@ class System:
     tracking: list
     plots: list
     path: Path | None = None
+    estimates: list = field(default_factory=list)   # EstimateMetrics
+    saturation: list = field(default_factory=list)  # SaturationMetrics
 
     def canonical(self, ref: str) -> str:
         """"inst.signal" for a component signal or a source name."""
@@ -177,17 +224,72 @@ def parse_system(data: Mapping, name: str, path: Path | None = None) -> System:
     for group in ("tracking", "pressure_tracking"):
         for tname, table in data.get(group, {}).items():
             twhere = f"{where}: {group}.{tname}"
-            window = table.get("overshoot_window")
-            if window is not None and not (isinstance(window, list) and len(window) == 2 and window[0] < window[1]):
-                raise ScenarioError(f"{twhere}: overshoot_window must be [t0, t1] with t0 < t1, got {window!r}")
             tracking.append(Tracked(tname, _require(table, "reference", twhere, str),
                                     _require(table, "measured", twhere, str), list(table.get("control", [])),
-                                    float(table.get("after", 0.0)), group,
-                                    tuple(float(x) for x in window) if window else None))
+                                    _optional_float(table, "after", twhere, 0.0), group,
+                                    _window(table, "overshoot_window", twhere),
+                                    _window(table, "hold_window", twhere)))
     system = System(name, str(data.get("description", "")), stop_time, mode, components, sources,
-                    connections, order, tracking, plots, path)
+                    connections, order, tracking, plots, path,
+                    [_estimate_section(n, t, f"{where}: estimates.{n}") for n, t in data.get("estimates", {}).items()],
+                    [_saturation_section(n, t, f"{where}: saturation.{n}")
+                     for n, t in data.get("saturation", {}).items()])
     _canonicalise(system)
     return system
+
+
+def _optional_float(table: Mapping, key: str, where: str, default):
+    return _require(table, key, where, float) if key in table else default
+
+
+def _window(table: Mapping, key: str, where: str) -> tuple | None:
+    window = table.get(key)
+    if window is None:
+        return None
+    if not (isinstance(window, list) and len(window) == 2
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in window) and window[0] < window[1]):
+        raise ScenarioError(f"{where}: {key} must be [t0, t1] with t0 < t1, got {window!r}")
+    return (float(window[0]), float(window[1]))
+
+
+def _check_keys(table: Mapping, known: tuple, where: str) -> None:
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise ScenarioError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(known)})")
+
+
+def _estimate_section(name: str, table: Mapping, where: str) -> EstimateMetrics:
+    _check_keys(table, ("signals", "reference", "after", "settle_tolerance"), where)
+    signals = _require(table, "signals", where, list)
+    if not signals or not all(isinstance(s, str) for s in signals):
+        raise ScenarioError(f"{where}: signals must be a non-empty list of signal names, got {signals!r}")
+    reference = table.get("reference")
+    if reference is not None:
+        if not (isinstance(reference, list) and len(reference) == len(signals)
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in reference)):
+            raise ScenarioError(f"{where}: reference must be {len(signals)} numbers (one per signal), got {reference!r}")
+        if not any(reference):
+            raise ScenarioError(f"{where}: reference must not be all zeros (errors are relative to its norm)")
+        reference = tuple(float(x) for x in reference)
+    tolerance = _optional_float(table, "settle_tolerance", where, None)
+    if tolerance is not None:
+        if reference is None:
+            raise ScenarioError(f"{where}: settle_tolerance needs a reference (the true values to settle at)")
+        if not tolerance > 0:
+            raise ScenarioError(f"{where}: settle_tolerance must be > 0, got {tolerance}")
+    return EstimateMetrics(name, list(signals), reference, _optional_float(table, "after", where, 0.0), tolerance)
+
+
+def _saturation_section(name: str, table: Mapping, where: str) -> SaturationMetrics:
+    _check_keys(table, ("signal", "low", "high", "after", "tolerance"), where)
+    low, high = _require(table, "low", where, float), _require(table, "high", where, float)
+    if not low < high:
+        raise ScenarioError(f"{where}: low ({low}) must be below high ({high})")
+    tolerance = _optional_float(table, "tolerance", where, None)
+    if tolerance is not None and not 0 <= tolerance < (high - low) / 2:
+        raise ScenarioError(f"{where}: tolerance must be in [0, (high - low)/2), got {tolerance}")
+    return SaturationMetrics(name, _require(table, "signal", where, str), low, high,
+                             _optional_float(table, "after", where, 0.0), tolerance)
 
 
 def _canonicalise(system: System) -> None:
@@ -209,6 +311,10 @@ def _canonicalise(system: System) -> None:
         tracked.control = [c(r) for r in tracked.control]
     for plot in system.plots:
         plot["signals"] = [c(r) for r in plot.get("signals", [])]
+    for section in system.estimates:
+        section.signals = [c(r) for r in section.signals]
+    for section in system.saturation:
+        section.signal = c(section.signal)
 
 
 def scenario_names() -> list[str]:
@@ -245,5 +351,5 @@ def scenario_description(name: str) -> str:
         return "(unreadable scenario file)"
 
 
-__all__ = ["Component", "ScenarioError", "System", "Tracked", "load_scenario", "parse_system",
-           "scenario_names", "scenario_path"]
+__all__ = ["Component", "EstimateMetrics", "SaturationMetrics", "ScenarioError", "System", "Tracked",
+           "load_scenario", "parse_system", "scenario_names", "scenario_path"]

@@ -78,16 +78,23 @@ class ProgressBar:
             self.stream.flush()
 
 
+#: the summary.json sections of metrics, printed after a run
+SUMMARY_METRICS_GROUPS = ("tracking", "pressure_tracking", "estimates", "saturation")
+#: numbers in those sections that repeat the scenario's settings rather than measure the run
+_SETTINGS_KEYS = {"settle_tolerance", "low", "high", "tolerance"}
+
+
 def print_summary(summary: dict, out_dir: Path) -> None:
     print(f"scenario: {summary['scenario']}  status: {summary['status']}")
     print(f"simulated {summary['end_time_s']:.3f} s in {summary['wall_time_s']:.3f} s wall "
           f"(real-time factor {summary['real_time_factor']:.1f})" if isinstance(summary['real_time_factor'], float)
           else f"simulated {summary['end_time_s']:.3f} s")
-    for group in ("tracking", "pressure_tracking"):
+    for group in SUMMARY_METRICS_GROUPS:
         for name, entry in summary.get(group, {}).items():
             if name == "note":
                 continue
-            numbers = ", ".join(f"{k} = {v:.4g}" for k, v in entry.items() if isinstance(v, float))
+            numbers = ", ".join(f"{k} = {v:.4g}" for k, v in entry.items()
+                                if isinstance(v, float) and k not in _SETTINGS_KEYS)
             print(f"  {group}.{name}: {numbers}")
     print(f"results: {out_dir / 'results.csv'}, {out_dir / 'summary.json'}")
 

@@ -1,0 +1,92 @@
+"""Reports: run a set of scenarios and judge a paper's claims on their ``summary.json``.
+
+Each report module has ``SCENARIOS`` (the scenario names it runs), ``TITLE``, and
+``evaluate(summaries) -> list[Claim]``, a pure function of the summaries by scenario name.
+"""
+from __future__ import annotations
+
+import importlib
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+#: report name -> module under orchestrator.reports
+REPORTS = {"strpp": "orchestrator.reports.strpp"}
+
+#: the verdicts a claim can get
+VERDICTS = ("confirmed", "partly", "not confirmed")
+
+#: file name of the report inside its output folder
+REPORT_JSON = "report.json"
+
+
+@dataclass
+class Claim:
+    """One claim, our measurement of it and the verdict.
+
+    Attributes
+    ----------
+    key : str
+        Short identifier (``lambda``).
+    claim : str
+        What the paper (or models.md) says, in one line.
+    source : str
+        Where it says it (``seed 000 Figs. 11-12``).
+    paper : str
+        The numbers the paper or models.md A.9 gives for it (text; models.md figures are
+        its prototype study, quoted for comparison, never used in the verdict).
+    ours : str
+        Our numbers, formatted from `numbers`.
+    numbers : dict
+        Our numbers by name, read from the scenarios' summary.json.
+    criterion : str
+        How the verdict follows from `numbers`.
+    verdict : str
+        One of `VERDICTS`.
+    """
+
+    key: str
+    claim: str
+    source: str
+    paper: str
+    ours: str
+    numbers: dict = field(default_factory=dict)
+    criterion: str = ""
+    verdict: str = ""
+
+
+def report_module(name: str):
+    if name not in REPORTS:
+        raise ValueError(f"unknown report {name!r} (known: {', '.join(sorted(REPORTS))})")
+    return importlib.import_module(REPORTS[name])
+
+
+def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True) -> dict:
+    """Run every scenario of report `name` into ``out_dir/<scenario>``, judge the claims and
+    write ``out_dir/report.json``; return its content.
+
+    Claims are judged only if every scenario completed; otherwise ``claims`` is empty and
+    ``status`` names the scenarios that did not.
+    """
+    from orchestrator.runner import json_safe, run_system
+    from orchestrator.system import load_scenario
+
+    module = report_module(name)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summaries, runs = {}, {}
+    for scenario in module.SCENARIOS:
+        result = run_system(load_scenario(scenario), out_dir / scenario, fmu_dir, plot=plot)
+        summaries[scenario] = result.summary
+        runs[scenario] = {"status": result.summary["status"], "summary": str(out_dir / scenario / "summary.json")}
+    failed = [s for s, run in runs.items() if run["status"] != "completed"]
+    claims = [] if failed else module.evaluate(summaries)
+    report = {
+        "report": name,
+        "title": module.TITLE,
+        "status": "completed" if not failed else f"not judged: {', '.join(failed)} did not complete",
+        "scenarios": runs,
+        "claims": [asdict(c) for c in claims],
+    }
+    (out_dir / REPORT_JSON).write_text(json.dumps(json_safe(report), indent=2) + "\n")
+    return report

@@ -1,0 +1,207 @@
+"""``pamcosim report strpp``: the seed-000 STR-PP claims against our co-simulation.
+
+Five scenarios (20 s each, Fig. 9 link models with the models.md A.9 noise, 4 deg
+references) give every number; each claim's verdict follows from them by the rule in its
+``criterion``. The paper's claims (seed 000 Sec. VI and conclusions) are stated from its
+figures only; models.md A.9 quotes the prototype study's numbers for comparison.
+"""
+from __future__ import annotations
+
+import math
+
+from orchestrator.reports import Claim
+
+TITLE = "seed 000 (Ahn & Anh 2007) self-tuning pole placement: claims against our co-simulation"
+
+SCENARIOS = ("strpp-link1", "strpp-link2", "strpp-forgetting", "strpp-poles-1j1", "strpp-cold-start")
+
+AMPLITUDE_DEG = 4.0  # reference amplitude of every scenario [deg]
+
+# Verdict thresholds, each stated in the claim's criterion.
+WANDER_RATIO = 10.0  # lambda 0.75 "worse": parameter RMS deviation at least 10x that at 0.99
+OVERSHOOT_FREE_PCT = 2.0  # overshoot during the first hold [%] (models.md A.9 link 2: 0.9 %)
+OFFSET_FREE_DEG = 0.01 * AMPLITUDE_DEG  # |mean error| over the last second of the hold [deg]
+LIMIT_CYCLE_SATURATED = 0.5  # share of samples at a voltage limit over the last 5 s [-]
+NO_TRACKING_RMSE_DEG = 0.5 * AMPLITUDE_DEG  # ramp RMSE of "no tracking" [deg]
+CONVERGED_RELATIVE = 0.01  # ||theta - theta_ZOH|| / ||theta_ZOH|| of converged estimates [-]
+SETTLE_BY_S = 5.0  # cold start: settled by the end of the first rise [s]
+PREFILTER_NEEDED_RMSE_DEG = 0.5  # link 1 ramp without prefilter: RMSE above this [deg] ...
+PREFILTER_NEEDED_OVERSHOOT_PCT = 20.0  # ... and overshoot above this [%]
+PREFILTER_FIXES_RMSE_DEG = 0.25  # with the prefilter: ramp and sine RMSE at most this [deg]
+
+
+def _verdict(checks: list[bool]) -> str:
+    """All checks hold: confirmed; some: partly; none: not confirmed."""
+    if all(checks):
+        return "confirmed"
+    return "partly" if any(checks) else "not confirmed"
+
+
+def _g(value) -> str:
+    """A number for the table: 3 significant digits (``2.00``, ``129``, ``1.22e-4``), "n/a" for None/NaN."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "n/a"
+    if value == 0:
+        return "0"
+    magnitude = math.floor(math.log10(abs(value)))
+    if magnitude < -2:
+        mantissa, exponent = f"{value:.2e}".split("e")
+        return f"{mantissa}e{int(exponent)}"
+    return f"{value:.{max(0, 2 - magnitude)}f}"
+
+
+def evaluate(summaries: dict) -> list[Claim]:
+    """The claims, judged on the summaries of `SCENARIOS` (by scenario name)."""
+    return [claim(summaries) for claim in (forgetting_factor, poles_1j1, link2_ramp, link1_ramp,
+                                           estimator_convergence, link1_prefilter)]
+
+
+def _tracking(summaries, scenario, key):
+    return summaries[scenario]["tracking"][key]
+
+
+def forgetting_factor(summaries) -> Claim:
+    s = summaries["strpp-forgetting"]
+    numbers, checks, parts = {}, [], []
+    for link in ("link1", "link2"):
+        dev = {lam: s["estimates"][f"{link}_lambda{lam}"]["parameter_rms_deviation"] for lam in ("099", "075")}
+        tv = {lam: s["saturation"][f"{link}_lambda{lam}"]["total_variation_V"] for lam in ("099", "075")}
+        rmse = {lam: s["tracking"][f"{link}_lambda{lam}"]["rmse_deg"] for lam in ("099", "075")}
+        bounded = s["estimates"][f"{link}_lambda075_bounded"]["parameter_rms_deviation"]
+        numbers[link] = {"parameter_rms_deviation_099": dev["099"], "parameter_rms_deviation_075": dev["075"],
+                         "parameter_rms_deviation_075_trace_bound_1e3": bounded,
+                         "total_variation_V_099": tv["099"], "total_variation_V_075": tv["075"],
+                         "rmse_deg_099": rmse["099"], "rmse_deg_075": rmse["075"]}
+        checks += [dev["075"] >= WANDER_RATIO * dev["099"], tv["075"] > tv["099"], rmse["075"] >= rmse["099"]]
+        parts.append(f"{link[:4]} {link[4]}: param RMS dev {_g(dev['099'])} vs {_g(dev['075'])}, TV(u) "
+                     f"{_g(tv['099'])} vs {_g(tv['075'])} V, RMSE {_g(rmse['099'])} vs {_g(rmse['075'])} deg")
+    bounds = ", ".join(_g(numbers[link]["parameter_rms_deviation_075_trace_bound_1e3"]) for link in ("link1", "link2"))
+    return Claim(
+        "lambda", "lambda = 0.99 is better than 0.75 (ramp)", "seed 000 Sec. VI, Figs. 11-12",
+        "figures only; models.md A.9 (0.99 vs 0.75): link 1 param RMS dev 1.2e-4 vs 1.23, TV(u) 98 vs 122 V, "
+        "RMSE 0.722 vs 0.764 deg; link 2 1.2e-3 vs 8.2e-2, 4.0 vs 13.9 V, 0.188 vs 0.192 deg",
+        "; ".join(parts) + f" (plain RLS); 0.75 with our trace bound 1e3: param RMS dev {bounds} (link 1, 2)",
+        numbers,
+        f"per link, plain RLS: param RMS dev at 0.75 >= {WANDER_RATIO:g}x that at 0.99, larger TV(u), RMSE not "
+        "lower; all: confirmed, some: partly, none: not confirmed",
+        _verdict(checks))
+
+
+def poles_1j1(summaries) -> Claim:
+    s = summaries["strpp-poles-1j1"]
+    numbers, checks, parts = {}, [], []
+    for key, label, is_ramp in (("link1", "link 1 ramp", True), ("link2", "link 2 ramp", True),
+                                ("link1_saw", "link 1 saw", False)):
+        entry = {"saturated_fraction": s["saturation"][key]["saturated_fraction"],
+                 "saturated_fraction_last_5s": s["saturation"][f"{key}_last_5s"]["saturated_fraction"],
+                 "rmse_deg": s["tracking"][key]["rmse_deg"]}
+        numbers[key] = entry
+        checks.append(entry["saturated_fraction_last_5s"] >= LIMIT_CYCLE_SATURATED)
+        if is_ramp:
+            checks.append(entry["rmse_deg"] >= NO_TRACKING_RMSE_DEG)
+        parts.append(f"{label}: saturated {_g(entry['saturated_fraction'])} (last 5 s "
+                     f"{_g(entry['saturated_fraction_last_5s'])}), RMSE {_g(entry['rmse_deg'])} deg")
+    return Claim(
+        "poles_1j1", "alpha + j omega = 1 + j1 gives an unstable, oscillatory loop", "seed 000 Fig. 13: link 1, saw",
+        "figure only; models.md A.9: poles 1 (double), 1 +- j, beta = 0; limit cycle, 66 % of samples saturated, "
+        "RMSE 2.55 (link 1) / 2.51 (link 2) deg",
+        "; ".join(parts),
+        numbers,
+        f"every loop saturated >= {LIMIT_CYCLE_SATURATED:g} of the last 5 s (sustained limit cycle), ramp RMSE >= "
+        f"{NO_TRACKING_RMSE_DEG:g} deg (half the amplitude: no tracking)",
+        _verdict(checks))
+
+
+def _ramp_numbers(entry) -> dict:
+    return {"overshoot_pct": entry["overshoot_pct"], "hold_mean_error_deg": entry["hold_mean_error_deg"],
+            "hold_max_abs_error_deg": entry["hold_max_abs_error_deg"], "rmse_deg": entry["rmse_deg"]}
+
+
+def _ramp_checks(numbers) -> list[bool]:
+    return [numbers["overshoot_pct"] <= OVERSHOOT_FREE_PCT, abs(numbers["hold_mean_error_deg"]) <= OFFSET_FREE_DEG]
+
+
+def _ramp_text(numbers) -> str:
+    return (f"OS {_g(numbers['overshoot_pct'])} %, offset {_g(numbers['hold_mean_error_deg'])} deg "
+            f"(max |e| {_g(numbers['hold_max_abs_error_deg'])} deg) over 9-10 s, RMSE {_g(numbers['rmse_deg'])} deg")
+
+
+_RAMP_CRITERION = (f"overshoot over the first rise and hold <= {OVERSHOOT_FREE_PCT:g} %, |mean error| over the last "
+                   f"second of the hold (9-10 s) <= {OFFSET_FREE_DEG:g} deg (1 % of the amplitude); both: confirmed, "
+                   "one: partly")
+
+
+def link2_ramp(summaries) -> Claim:
+    numbers = _ramp_numbers(_tracking(summaries, "strpp-link2", "link2"))
+    return Claim(
+        "link2_ramp", "link 2 ramp tracking is overshoot-free and offset-free", "seed 000 Sec. VI, Fig. 11",
+        "figures only; models.md A.9: OS 0.9 %, RMSE 0.188 deg, offset-free", _ramp_text(numbers), numbers,
+        _RAMP_CRITERION, _verdict(_ramp_checks(numbers)))
+
+
+def link1_ramp(summaries) -> Claim:
+    numbers = _ramp_numbers(_tracking(summaries, "strpp-link1", "link1"))
+    prefiltered = _ramp_numbers(_tracking(summaries, "strpp-link1", "link1_prefilter"))
+    return Claim(
+        "link1_ramp", "link 1 ramp tracking is overshoot-free and offset-free", "seed 000 Sec. VI, Fig. 11",
+        "figures only; models.md A.9: OS 31.6 %, RMSE 0.722 deg (11.6 %, 0.151 deg with a prefilter)",
+        _ramp_text(numbers) + f"; with the prefilter OS {_g(prefiltered['overshoot_pct'])} %, RMSE "
+        f"{_g(prefiltered['rmse_deg'])} deg",
+        numbers | {"prefilter": prefiltered},
+        _RAMP_CRITERION + " (the paper's controller: no prefilter)",
+        _verdict(_ramp_checks(numbers)))
+
+
+def estimator_convergence(summaries) -> Claim:
+    cold = summaries["strpp-cold-start"]["estimates"]
+    warm = {"link1": summaries["strpp-link1"]["estimates"]["link1"],
+            "link2": summaries["strpp-link2"]["estimates"]["link2"]}
+    numbers, checks, parts = {}, [], []
+    for link in ("link1", "link2"):
+        entry = {"table1_start_relative_error_max": warm[link]["relative_error_max"],
+                 "table1_start_parameter_rms_deviation": warm[link]["parameter_rms_deviation"],
+                 "cold_start_settling_time_s": cold[link]["settling_time_s"],
+                 "cold_start_relative_error_final": cold[link]["relative_error_final"],
+                 "cold_start_wander_after_5s": cold[f"{link}_wander_after_5s"]["parameter_rms_deviation"]}
+        numbers[link] = entry
+        settled = entry["cold_start_settling_time_s"]
+        checks += [entry["table1_start_relative_error_max"] <= CONVERGED_RELATIVE,
+                   settled is not None and settled <= SETTLE_BY_S]
+        parts.append(f"{link[:4]} {link[4]}: from Table 1 max rel. error {_g(entry['table1_start_relative_error_max'])}; "
+                     f"cold start within 1 % from {_g(settled)} s, final {_g(entry['cold_start_relative_error_final'])}, "
+                     f"RMS wander after 5 s {_g(entry['cold_start_wander_after_5s'])}")
+    return Claim(
+        "convergence", "the online RLS estimates converge, stay roughly constant and agree with the offline "
+        "(Table 1) model", "seed 000 Sec. VI",
+        "figures only; models.md A.9: param RMS dev from the ZOH truth 1.2e-4 (link 1), 1.2e-3 (link 2) "
+        "starting from Table 1",
+        "; ".join(parts),
+        numbers,
+        f"relative error ||theta - theta_ZOH|| / ||theta_ZOH||: <= {CONVERGED_RELATIVE:g} all along from the Table-1 "
+        f"start, and from a wrong start (a1 -1.8, a2 0.85, half the b, P0 = 1e3) within {CONVERGED_RELATIVE:g} for "
+        f"good by {SETTLE_BY_S:g} s (end of the first rise), per link",
+        _verdict(checks))
+
+
+def link1_prefilter(summaries) -> Claim:
+    plain = _tracking(summaries, "strpp-link1", "link1")
+    numbers = {"ramp_rmse_deg": plain["rmse_deg"], "ramp_overshoot_pct": plain["overshoot_pct"],
+               "sine_rmse_deg": _tracking(summaries, "strpp-link1", "link1_sine")["rmse_deg"],
+               "prefilter_ramp_rmse_deg": _tracking(summaries, "strpp-link1", "link1_prefilter")["rmse_deg"],
+               "prefilter_ramp_overshoot_pct": _tracking(summaries, "strpp-link1", "link1_prefilter")["overshoot_pct"],
+               "prefilter_sine_rmse_deg": _tracking(summaries, "strpp-link1", "link1_sine_prefilter")["rmse_deg"]}
+    checks = [numbers["ramp_rmse_deg"] > PREFILTER_NEEDED_RMSE_DEG,
+              numbers["ramp_overshoot_pct"] > PREFILTER_NEEDED_OVERSHOOT_PCT,
+              numbers["prefilter_ramp_rmse_deg"] <= PREFILTER_FIXES_RMSE_DEG,
+              numbers["prefilter_sine_rmse_deg"] <= PREFILTER_FIXES_RMSE_DEG]
+    return Claim(
+        "link1_prefilter", "link 1 needs a 2-DOF reference prefilter (B zero 0.9915 left in Gw otherwise)",
+        "models.md 0.4, A.9; not a paper claim",
+        "models.md A.9: ramp RMSE 0.722 -> 0.151 deg, OS 31.6 -> 11.6 %; sine 1.997 -> 0.167 deg",
+        f"ramp RMSE {_g(numbers['ramp_rmse_deg'])} -> {_g(numbers['prefilter_ramp_rmse_deg'])} deg, OS "
+        f"{_g(numbers['ramp_overshoot_pct'])} -> {_g(numbers['prefilter_ramp_overshoot_pct'])} %; sine RMSE "
+        f"{_g(numbers['sine_rmse_deg'])} -> {_g(numbers['prefilter_sine_rmse_deg'])} deg",
+        numbers,
+        f"without: ramp RMSE > {PREFILTER_NEEDED_RMSE_DEG:g} deg and OS > {PREFILTER_NEEDED_OVERSHOOT_PCT:g} %; "
+        f"with: ramp and sine RMSE <= {PREFILTER_FIXES_RMSE_DEG:g} deg",
+        _verdict(checks))
