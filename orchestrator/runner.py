@@ -269,9 +269,11 @@ def estimate_metrics(system: System, time_s: np.ndarray, signals: dict, units: d
                 settled = metrics.settling_time(time_s[mask], relative, section.settle_tolerance)
                 entry["settling_time_s"] = settled if math.isfinite(settled) else None
                 entry["settle_tolerance"] = section.settle_tolerance
-        entry["reference"] = "given" if section.reference is not None else "window mean"
-        entry["reference_values"] = (list(section.reference) if section.reference is not None
-                                     else theta.mean(axis=0).tolist())
+        if section.reference is not None:
+            entry["reference"], entry["reference_values"] = "given", list(section.reference)
+        else:
+            means = theta.mean(axis=0).tolist() if theta.shape[0] else [float("nan")] * theta.shape[1]
+            entry["reference"], entry["reference_values"] = "window mean", means
         entry["window_s"] = _window_s(time_s, section.after)
         entry["signals"] = list(section.signals)
         entries[section.name] = entry
