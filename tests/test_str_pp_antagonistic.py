@@ -1,0 +1,51 @@
+"""strpp-antagonistic: two StrPpController FMUs on the physical antagonistic arm FMU (P-cal)."""
+import tomllib
+
+import pytest
+
+from orchestrator.cli import main
+from orchestrator.runner import run_system
+from orchestrator.system import load_scenario
+
+AMPLITUDE_DEG = {"joint1": 4.0, "joint2": 3.0}  # |reference| of the scenario's ramps
+JOINTS = ("joint1", "joint2")
+
+
+def test_strpp_on_the_antagonistic_arm_is_a_stable_offset_free_loop(fmu_dir, tmp_path):
+    summary = run_system(load_scenario("strpp-antagonistic"), tmp_path, fmu_dir, plot=False).summary
+    assert summary["status"] == "completed" and summary["end_time_s"] == pytest.approx(20.0)
+    for joint in JOINTS:
+        tracking, saturation = summary["tracking"][joint], summary["saturation"]
+        assert tracking["max_abs_error_deg"] <= 0.1 * AMPLITUDE_DEG[joint]  # bounded: the ramp lag only
+        assert tracking["overshoot_pct"] <= 2.0
+        assert abs(tracking["hold_mean_error_deg"]) <= 0.01 * AMPLITUDE_DEG[joint]  # integral action
+        assert saturation[joint]["saturated_fraction"] == 0.0  # never at a valve limit
+        # no limit cycle: u hardly moves once the references are (nearly) constant; the saturated
+        # limit cycle of the paper's poles moves it by > 100 V there (next test)
+        assert saturation[f"{joint}_last_5s"]["total_variation_V"] <= 1.0
+
+
+def test_paper_poles_drive_the_arm_into_a_saturated_limit_cycle(fmu_dir, tmp_path):
+    # seed 000's alpha + j omega = 0.5 + j0.1 (poles at -69 rad/s, models.md 0.3) on the physical plant
+    system = load_scenario("strpp-antagonistic")
+    for controller in ("controller1", "controller2"):
+        system.set_parameter(f"{controller}.alpha", 0.5)
+        system.set_parameter(f"{controller}.omega", 0.1)
+    summary = run_system(system, tmp_path, fmu_dir, plot=False).summary
+    for joint in JOINTS:
+        assert summary["saturation"][f"{joint}_last_5s"]["saturated_fraction"] > 0.5
+        assert summary["saturation"][f"{joint}_last_5s"]["total_variation_V"] > 100.0
+
+
+@pytest.mark.parametrize("joint", [1, 2])
+def test_initial_models_are_the_identified_oe_arx_of_the_arm(fmu_dir, tmp_path, capsys, joint):
+    # the scenario comment says where a1_initial..b2_initial come from: re-run that command
+    code = main(["identify", "--plant", "antagonistic", "--joint", str(joint), "--methods", "oe_arx",
+                 "--emit", "strpp", "--strpp-instance", f"controller{joint}", "--out", str(tmp_path),
+                 "--fmu-dir", str(fmu_dir)])
+    capsys.readouterr()
+    assert code == 0
+    emitted = tomllib.loads((tmp_path / "strpp_initial.toml").read_text())[f"controller{joint}"]
+    parameters = load_scenario("strpp-antagonistic").components[f"controller{joint}"].parameters
+    for name, value in emitted.items():
+        assert parameters[name] == pytest.approx(value, rel=1e-6), name
