@@ -1,5 +1,5 @@
-"""`pamcosim report strpp` end to end: the five STR-PP scenarios (20 s each, run once for
-the module), the claims table, report.json, and the A.9 numbers against models.md."""
+"""`pamcosim report strpp` end to end: the STR-PP runs (20 s each, run once for the
+module), the claims table, report.json, and the A.9 numbers against models.md."""
 import contextlib
 import copy
 import io
@@ -15,9 +15,11 @@ from orchestrator.reports import REPORT_JSON, VERDICTS
 from orchestrator.reports import strpp
 from orchestrator.system import load_scenario
 
-# models.md 0.4 / A.9 verdicts: lambda 0.75 worse, 1 + j1 unstable, overshoot-free for link 2 only
+# models.md 0.4 / A.9 verdicts: lambda 0.75 worse, 1 + j1 unstable, overshoot-free for link 2 only; and
+# models.md 0.3: 0.5 + j0.1 is extremely aggressive (here: a saturated limit cycle on the physical arm)
 MODELS_MD_VERDICTS = {"lambda": "confirmed", "poles_1j1": "confirmed", "link2_ramp": "confirmed",
-                      "link1_ramp": "partly", "convergence": "confirmed", "link1_prefilter": "confirmed"}
+                      "link1_ramp": "partly", "convergence": "confirmed", "link1_prefilter": "confirmed",
+                      "physical_arm": "not confirmed"}
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +28,7 @@ def report(fmu_dir, tmp_path_factory):
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
         code = main(["report", "strpp", "--out", str(out), "--fmu-dir", str(fmu_dir), "--no-plots"])
-    summaries = {name: json.loads((out / name / "summary.json").read_text()) for name in strpp.SCENARIOS}
+    summaries = {name: json.loads((out / name / "summary.json").read_text()) for name in strpp.RUNS}
     return {"code": code, "printed": printed.getvalue(), "out": out, "summaries": summaries,
             "json": json.loads((out / REPORT_JSON).read_text())}
 
@@ -37,7 +39,7 @@ def claims_by_key(report):
 
 def test_report_runs_every_scenario_and_prints_each_claim_with_its_verdict(report):
     assert report["code"] == 0 and report["json"]["status"] == "completed"
-    assert all(report["summaries"][name]["status"] == "completed" for name in strpp.SCENARIOS)
+    assert all(report["summaries"][name]["status"] == "completed" for name in strpp.RUNS)
     printed = report["printed"]
     lines = printed.splitlines()
     assert lines[0] == strpp.TITLE
@@ -64,6 +66,8 @@ def test_verdicts_reproduce_those_of_models_md(report):
     ("convergence", ("link1", "cold_start_settling_time_s"), "strpp-cold-start",
      ("estimates", "link1", "settling_time_s")),
     ("link1_prefilter", ("sine_rmse_deg",), "strpp-link1", ("tracking", "link1_sine", "rmse_deg")),
+    ("physical_arm", ("paper_poles", "joint2", "saturated_fraction_last_5s"), "strpp-antagonistic-paper-poles",
+     ("saturation", "joint2_last_5s", "saturated_fraction")),
 ])
 def test_report_numbers_are_those_of_the_runs_summaries(report, claim, path, scenario, section):
     value = claims_by_key(report)[claim]["numbers"]
@@ -93,6 +97,9 @@ def test_verdicts_follow_their_criteria(report):
     poles = summaries["strpp-poles-1j1"]["saturation"]
     poles["link2_last_5s"]["saturated_fraction"] = 0.1  # link 2 settles
     assert strpp.poles_1j1(summaries).verdict == "partly"
+    arm = summaries["strpp-antagonistic-paper-poles"]  # as if (19) behaved like our 0.85 + j0.05 on the arm
+    arm["tracking"], arm["saturation"] = (summaries["strpp-antagonistic"][key] for key in ("tracking", "saturation"))
+    assert strpp.physical_arm(summaries).verdict == "confirmed"
 
 
 def test_poles_at_one_plus_j_one_keep_the_reference_out_of_the_control(report):
@@ -147,7 +154,7 @@ def test_unknown_report_and_missing_fmus_give_clear_errors(tmp_path, capsys):
 def test_scenario_estimate_references_are_the_zoh_arx_of_their_plant():
     # the true values written into the scenarios are models.md A.8's ZOH images of the Fig. 9 TFs
     checked = 0
-    for name in strpp.SCENARIOS:
+    for name in {scenario for scenario, _ in strpp.RUNS.values()}:
         system = load_scenario(name)
         plant_of = {src.partition(".")[0]: dst.partition(".")[0] for src, dst in system.connections
                     if src.endswith(".valve_voltage")}

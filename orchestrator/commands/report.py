@@ -1,6 +1,6 @@
 """`pamcosim report NAME`: run a report's scenarios quietly, print its claims table, write report.json.
 
-``pamcosim report strpp`` runs the STR-PP scenarios into ``runs/report-strpp/<scenario>/``
+``pamcosim report strpp`` runs the STR-PP scenarios into ``runs/report-strpp/<run>/``
 (results.csv, summary.json, figures) and prints each seed-000 claim beside our numbers
 and a verdict (confirmed / partly / not confirmed); ``report.json`` holds the same, with
 every number and the rule that gives each verdict.
@@ -62,5 +62,5 @@ def run(args) -> int:
         print(f"report {report['status']}")
         return 1
     print(format_table(report["claims"]), end="")
-    print(f"report: {out_dir / REPORT_JSON}; runs: {out_dir}/<scenario>/")
+    print(f"report: {out_dir / REPORT_JSON}; runs: {out_dir}/<run>/")
     return 0

@@ -1,7 +1,8 @@
 """Reports: run a set of scenarios and judge a paper's claims on their ``summary.json``.
 
-Each report module has ``SCENARIOS`` (the scenario names it runs), ``TITLE``, and
-``evaluate(summaries) -> list[Claim]``, a pure function of the summaries by scenario name.
+Each report module has ``RUNS`` (run name -> (scenario name, parameter overrides
+``{"INSTANCE.PARAM": value}``)), ``TITLE``, and ``evaluate(summaries) -> list[Claim]``, a
+pure function of the runs' summaries by run name.
 """
 from __future__ import annotations
 
@@ -62,11 +63,11 @@ def report_module(name: str):
 
 
 def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True) -> dict:
-    """Run every scenario of report `name` into ``out_dir/<scenario>``, judge the claims and
+    """Run every entry of the report's ``RUNS`` into ``out_dir/<run>``, judge the claims and
     write ``out_dir/report.json``; return its content.
 
-    Claims are judged only if every scenario completed; otherwise ``claims`` is empty and
-    ``status`` names the scenarios that did not.
+    Claims are judged only if every run completed; otherwise ``claims`` is empty and
+    ``status`` names the runs that did not.
     """
     from orchestrator.runner import json_safe, run_system
     from orchestrator.system import load_scenario
@@ -75,10 +76,14 @@ def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True) ->
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summaries, runs = {}, {}
-    for scenario in module.SCENARIOS:
-        result = run_system(load_scenario(scenario), out_dir / scenario, fmu_dir, plot=plot)
-        summaries[scenario] = result.summary
-        runs[scenario] = {"status": result.summary["status"], "summary": str(out_dir / scenario / "summary.json")}
+    for run, (scenario, overrides) in module.RUNS.items():
+        system = load_scenario(scenario)
+        for target, value in overrides.items():
+            system.set_parameter(target, value)
+        result = run_system(system, out_dir / run, fmu_dir, plot=plot)
+        summaries[run] = result.summary
+        runs[run] = {"scenario": scenario, "overrides": dict(overrides), "status": result.summary["status"],
+                     "summary": str(out_dir / run / "summary.json")}
     failed = [s for s, run in runs.items() if run["status"] != "completed"]
     claims = [] if failed else module.evaluate(summaries)
     report = {

@@ -1,8 +1,8 @@
 """``pamcosim report strpp``: the seed-000 STR-PP claims against our co-simulation.
 
-Five scenarios (20 s each, Fig. 9 link models with the models.md A.9 noise, 4 deg
-references) give every number; each claim's verdict follows from them by the rule in its
-``criterion``. The paper's claims (seed 000 Sec. VI and conclusions) are stated from its
+Six scenarios (20 s each: the Fig. 9 link models with the models.md A.9 noise and 4 deg
+references, and the physical antagonistic arm with our poles and with the paper's) give
+every number; each claim's verdict follows from them by the rule in its ``criterion``. The paper's claims (seed 000 Sec. VI and conclusions) are stated from its
 figures only; models.md A.9 quotes the prototype study's numbers for comparison.
 """
 from __future__ import annotations
@@ -13,7 +13,21 @@ from orchestrator.reports import Claim
 
 TITLE = "seed 000 (Ahn & Anh 2007) self-tuning pole placement: claims against our co-simulation"
 
-SCENARIOS = ("strpp-link1", "strpp-link2", "strpp-forgetting", "strpp-poles-1j1", "strpp-cold-start")
+#: the seed-000 standard design, eq. (19): poles 0.5 (double), 0.5 +- j0.1
+PAPER_POLES = {f"controller{j}.{name}": value for j in (1, 2) for name, value in (("alpha", 0.5), ("omega", 0.1))}
+
+#: run name -> (scenario, parameter overrides). The arm runs go first: a PamAntagonisticArm FMU
+#: instantiated in a process that has already freed another pythonfmu FMU segfaults in
+#: fmi2Terminate (seen with link-prbs then open-loop-antagonistic too; a plant FMU issue).
+RUNS = {
+    "strpp-antagonistic": ("strpp-antagonistic", {}),
+    "strpp-antagonistic-paper-poles": ("strpp-antagonistic", PAPER_POLES),
+    "strpp-link1": ("strpp-link1", {}),
+    "strpp-link2": ("strpp-link2", {}),
+    "strpp-forgetting": ("strpp-forgetting", {}),
+    "strpp-poles-1j1": ("strpp-poles-1j1", {}),
+    "strpp-cold-start": ("strpp-cold-start", {}),
+}
 
 AMPLITUDE_DEG = 4.0  # reference amplitude of every scenario [deg]
 
@@ -28,6 +42,7 @@ SETTLE_BY_S = 5.0  # cold start: settled by the end of the first rise [s]
 PREFILTER_NEEDED_RMSE_DEG = 0.5  # link 1 ramp without prefilter: RMSE above this [deg] ...
 PREFILTER_NEEDED_OVERSHOOT_PCT = 20.0  # ... and overshoot above this [%]
 PREFILTER_FIXES_RMSE_DEG = 0.25  # with the prefilter: ramp and sine RMSE at most this [deg]
+STABLE_SATURATED = 0.05  # a stable loop: at most this share of the last 5 s at a voltage limit [-]
 
 
 def _verdict(checks: list[bool]) -> str:
@@ -51,9 +66,9 @@ def _g(value) -> str:
 
 
 def evaluate(summaries: dict) -> list[Claim]:
-    """The claims, judged on the summaries of `SCENARIOS` (by scenario name)."""
+    """The claims, judged on the summaries of `RUNS` (by run name)."""
     return [claim(summaries) for claim in (forgetting_factor, poles_1j1, link2_ramp, link1_ramp,
-                                           estimator_convergence, link1_prefilter)]
+                                           estimator_convergence, link1_prefilter, physical_arm)]
 
 
 def _tracking(summaries, scenario, key):
@@ -204,4 +219,39 @@ def link1_prefilter(summaries) -> Claim:
         numbers,
         f"without: ramp RMSE > {PREFILTER_NEEDED_RMSE_DEG:g} deg and OS > {PREFILTER_NEEDED_OVERSHOOT_PCT:g} %; "
         f"with: ramp and sine RMSE <= {PREFILTER_FIXES_RMSE_DEG:g} deg",
+        _verdict(checks))
+
+
+def _arm_numbers(summary) -> dict:
+    return {joint: {"overshoot_pct": summary["tracking"][joint]["overshoot_pct"],
+                    "hold_mean_error_deg": summary["tracking"][joint]["hold_mean_error_deg"],
+                    "max_abs_error_deg": summary["tracking"][joint]["max_abs_error_deg"],
+                    "saturated_fraction_last_5s": summary["saturation"][f"{joint}_last_5s"]["saturated_fraction"],
+                    "total_variation_V": summary["saturation"][joint]["total_variation_V"]}
+            for joint in ("joint1", "joint2")}
+
+
+def _arm_text(numbers) -> str:
+    return "; ".join(f"joint {joint[-1]}: OS {_g(n['overshoot_pct'])} %, offset {_g(n['hold_mean_error_deg'])} deg, "
+                     f"last 5 s saturated {_g(n['saturated_fraction_last_5s'])}, TV(u) {_g(n['total_variation_V'])} V"
+                     for joint, n in numbers.items())
+
+
+def physical_arm(summaries) -> Claim:
+    paper = _arm_numbers(summaries["strpp-antagonistic-paper-poles"])
+    ours = _arm_numbers(summaries["strpp-antagonistic"])
+    checks = []
+    for n in paper.values():  # overshoot and offset only mean something in a stable loop
+        stable = n["saturated_fraction_last_5s"] <= STABLE_SATURATED
+        checks += [stable, stable and n["overshoot_pct"] <= OVERSHOOT_FREE_PCT,
+                   stable and abs(n["hold_mean_error_deg"]) <= OFFSET_FREE_DEG]
+    return Claim(
+        "physical_arm", "the standard design (19), 0.5 + j0.1, gives overshoot-free, offset-free tracking "
+        "on the 2-axis PAM arm", "seed 000 Sec. VI, experiments",
+        "figures only (real rig); models.md has no STR-PP run on the physical model B",
+        "our P-cal arm model, joint 1 ramp 4 deg, joint 2 -3 deg; with (19): " + _arm_text(paper)
+        + "; with 0.85 + j0.05 (our scenario): " + _arm_text(ours),
+        {"paper_poles": paper, "alpha_085_omega_005": ours},
+        f"with (19), per joint: stable (<= {STABLE_SATURATED:g} of the last 5 s at a limit), and then OS <= "
+        f"{OVERSHOOT_FREE_PCT:g} % and |offset| <= {OFFSET_FREE_DEG:g} deg",
         _verdict(checks))
