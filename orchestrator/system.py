@@ -267,7 +267,8 @@ def _estimate_section(name: str, table: Mapping, where: str) -> EstimateMetrics:
     if reference is not None:
         if not (isinstance(reference, list) and len(reference) == len(signals)
                 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in reference)):
-            raise ScenarioError(f"{where}: reference must be {len(signals)} numbers (one per signal), got {reference!r}")
+            raise ScenarioError(f"{where}: reference must be {len(signals)} numbers (one per signal), "
+                                f"got {reference!r}")
         if not any(reference):
             raise ScenarioError(f"{where}: reference must not be all zeros (errors are relative to its norm)")
         reference = tuple(float(x) for x in reference)

@@ -2,8 +2,9 @@
 
 Six scenarios (20 s each: the Fig. 9 link models with the models.md A.9 noise and 4 deg
 references, and the physical antagonistic arm with our poles and with the paper's) give
-every number; each claim's verdict follows from them by the rule in its ``criterion``. The paper's claims (seed 000 Sec. VI and conclusions) are stated from its
-figures only; models.md A.9 quotes the prototype study's numbers for comparison.
+every number; each claim's verdict follows from them by the rule in its ``criterion``.
+The paper's claims (seed 000 Sec. VI and conclusions) are stated from its figures only;
+models.md A.9 quotes the prototype study's numbers for comparison.
 """
 from __future__ import annotations
 
@@ -182,9 +183,10 @@ def estimator_convergence(summaries) -> Claim:
         settled = entry["cold_start_settling_time_s"]
         checks += [entry["table1_start_relative_error_max"] <= CONVERGED_RELATIVE,
                    settled is not None and settled <= SETTLE_BY_S]
-        parts.append(f"{link[:4]} {link[4]}: from Table 1 max rel. error {_g(entry['table1_start_relative_error_max'])}; "
-                     f"cold start within 1 % from {_g(settled)} s, final {_g(entry['cold_start_relative_error_final'])}, "
-                     f"RMS wander after 5 s {_g(entry['cold_start_wander_after_5s'])}")
+        parts.append(f"{link[:4]} {link[4]}: from Table 1 max rel. error "
+                     f"{_g(entry['table1_start_relative_error_max'])}; cold start within 1 % from {_g(settled)} s, "
+                     f"final {_g(entry['cold_start_relative_error_final'])}, RMS wander after 5 s "
+                     f"{_g(entry['cold_start_wander_after_5s'])}")
     return Claim(
         "convergence", "the online RLS estimates converge, stay roughly constant and agree with the offline "
         "(Table 1) model", "seed 000 Sec. VI",
