@@ -6,7 +6,8 @@ import argparse
 import importlib
 import sys
 
-VERBS = ("build", "validate", "scenarios", "run", "identify", "export-ssp", "crosscheck", "rig-emulator")
+VERBS = ("build", "validate", "scenarios", "run", "report", "identify", "export-ssp", "crosscheck",
+         "rig-emulator")
 
 
 class CliError(Exception):
