@@ -6,6 +6,7 @@ which numpy views share, so a step allocates nothing.
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
 import shutil
 from pathlib import Path
@@ -18,27 +19,25 @@ from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2Ca
 from orchestrator.archive import check_archive
 from orchestrator.slave import Signal, Slave, SlaveError
 
-#: one extraction per FMU file, shared by its instances: path -> [folder, users]
+#: one extraction per FMU file, shared by its instances and kept until the process ends:
+#: all pythonfmu FMUs share one interpreter, so the first pam-cosim FMU loaded provides the
+#: `fmus` package (from its resources folder) to every later one; deleting that folder
+#: after its instance is freed would break the imports of FMUs instantiated afterwards.
 _EXTRACTED: dict = {}
 
 
 def _acquire_extraction(path: Path) -> str:
-    key = str(path.resolve())
+    key = str(path.resolve()), path.stat().st_mtime_ns
     if key not in _EXTRACTED:
-        _EXTRACTED[key] = [extract(key), 0]
-    _EXTRACTED[key][1] += 1
-    return _EXTRACTED[key][0]
+        _EXTRACTED[key] = extract(key[0])
+    return _EXTRACTED[key]
 
 
-def _release_extraction(path: Path) -> None:
-    key = str(path.resolve())
-    entry = _EXTRACTED.get(key)
-    if entry is None:
-        return
-    entry[1] -= 1
-    if entry[1] <= 0:
-        del _EXTRACTED[key]
-        shutil.rmtree(entry[0], ignore_errors=True)
+@atexit.register
+def _remove_extractions() -> None:
+    for folder in _EXTRACTED.values():
+        shutil.rmtree(folder, ignore_errors=True)
+    _EXTRACTED.clear()
 
 
 _STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
@@ -133,7 +132,14 @@ class FmuSlave(Slave):
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
         self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
         self._callbacks.freeMemory = defaultCallbacks.freeMemory
-        self._fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        try:
+            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except Exception:
+            # no instance exists: terminate/free must not be called on it (that segfaults)
+            fmu, self._fmu = self._fmu, None
+            fmu.freeLibrary()
+            raise SlaveError(f"{self.name}: fmi2Instantiate failed for {self.path.name}: "
+                             f"{self.last_error() or 'no message logged'}") from None
         self._fmu.setupExperiment(startTime=start_time)
         try:
             for name, value in parameters.items():
@@ -264,6 +270,4 @@ class FmuSlave(Slave):
                 fmu.freeInstance()
             except Exception:
                 pass
-        if self._unzip_dir is not None:
-            _release_extraction(self.path)
-            self._unzip_dir = None
+        self._unzip_dir = None

@@ -9,7 +9,8 @@ from fmus.catalog import CATALOG, FmuSource
 from orchestrator.fmu_build import build_all
 
 TESTS = Path(__file__).resolve().parent
-TEST_FMUS = (FmuSource("PControllerTest", str(TESTS / "fmus" / "p_controller_test_fmu.py")),)
+TEST_FMUS = (FmuSource("PControllerTest", str(TESTS / "fmus" / "p_controller_test_fmu.py")),
+             FmuSource("FailingCtorTest", str(TESTS / "fmus" / "failing_ctor_test_fmu.py")))
 
 
 @pytest.fixture(scope="session")

@@ -97,3 +97,24 @@ def test_wrapper_scripts_with_the_same_name_are_refused(tmp_path):
         check_unique_scripts(same)
     with pytest.raises(ValueError, match="must be unique"):
         build_all(tmp_path / "out", catalog=same)
+
+
+def test_failed_instantiation_is_an_error_not_a_crash(fmu_dir):
+    slave = FmuSlave("explode", fmu_dir / "FailingCtorTest.fmu", 0.01)
+    with pytest.raises(SlaveError, match=r"(?s)fmi2Instantiate failed.*constructor refused on purpose"):
+        slave.setup(0.0, {})
+    slave.terminate()  # must not touch the instance that does not exist
+    slave.terminate()
+
+
+def test_fmus_instantiated_after_another_was_freed_still_import(fmu_dir):
+    """All pythonfmu FMUs share one interpreter: the first one's bundled `fmus` package serves
+    the later ones, so its extraction must outlive its instance."""
+    first = FmuSlave("first", fmu_dir / "PControllerTest.fmu", 0.01)
+    first.setup(0.0, {})
+    first.terminate()
+    for model in ("PamAntagonisticArm", "PamSpringGearArm", "PdFfPwmController", "StrPpController"):
+        later = FmuSlave(model, fmu_dir / f"{model}.fmu", 0.01)
+        later.setup(0.0, {})
+        later.do_step(0.0, 0.01)
+        later.terminate()
