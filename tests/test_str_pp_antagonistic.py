@@ -1,4 +1,5 @@
 """strpp-antagonistic: two StrPpController FMUs on the physical antagonistic arm FMU (P-cal)."""
+import json
 import tomllib
 
 import pytest
@@ -45,6 +46,8 @@ def test_initial_models_are_the_identified_oe_arx_of_the_arm(fmu_dir, tmp_path, 
                  "--fmu-dir", str(fmu_dir)])
     capsys.readouterr()
     assert code == 0
+    report = json.loads((tmp_path / "identification.json").read_text())
+    assert report["models"]["oe_arx"]["val_sim_fit_pct"] >= 75.0  # issue 7 (models.md E.6: 84 / 88 %)
     emitted = tomllib.loads((tmp_path / "strpp_initial.toml").read_text())[f"controller{joint}"]
     parameters = load_scenario("strpp-antagonistic").components[f"controller{joint}"].parameters
     for name, value in emitted.items():
