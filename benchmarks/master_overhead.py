@@ -58,7 +58,7 @@ SSD = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
-def system(stop, mode="jacobi"):
+def system(stop, mode):
     return parse_system({
         "stop_time": stop, "mode": mode, "order": ["ctrl", "plant"],
         "components": {"ctrl": {"fmu": "PControllerTest", "step": STEP}, "plant": {"fmu": "PamLinkModel", "step": STEP}},
@@ -66,8 +66,8 @@ def system(stop, mode="jacobi"):
     }, "bench")
 
 
-def time_ours(fmu_dir, n, out_dir):
-    sys_ = system(n * STEP)
+def time_ours(fmu_dir, n, out_dir, mode):
+    sys_ = system(n * STEP, mode)
     slaves = make_fmu_slaves(sys_, fmu_dir, {})
     for s in slaves.values():
         s.setup(0.0, {})
@@ -140,18 +140,21 @@ def main(argv=None):
         tmp = Path(tmp)
         fmu_dir = tmp / "fmus"
         build_all(fmu_dir, catalog=tuple(CATALOG) + (CONTROLLER,))
-        ours, floor, ssp = [], [], []
+        ours, jacobi, floor, ssp = [], [], [], []
         for _ in range(args.repeats):  # interleaved, best of each
             floor.append(time_floor(fmu_dir, args.steps))
-            ours.append(time_ours(fmu_dir, args.steps, tmp))
+            ours.append(time_ours(fmu_dir, args.steps, tmp, "gauss-seidel"))
+            jacobi.append(time_ours(fmu_dir, args.steps, tmp, "jacobi"))
             ssp.append(time_simulate_ssp(fmu_dir, args.steps // 4, tmp))
-    o, f, s = min(ours), min(floor), min(ssp)
+    o, j, f, s = min(ours), min(jacobi), min(floor), min(ssp)
     print(f"macro_steps = {args.steps}")
     print(f"floor_us_per_step = {f * 1e6:.2f}")
     print(f"master_us_per_step = {o * 1e6:.2f}")
+    print(f"master_jacobi_us_per_step = {j * 1e6:.2f}")
     print(f"simulate_ssp_us_per_step = {s * 1e6:.2f}")
     print(f"master_overhead_ratio_vs_floor = {o / f:.3f}")
-    print(f"simulate_ssp_ratio_vs_master = {s / o:.3f}")
+    print(f"master_jacobi_overhead_ratio_vs_floor = {j / f:.3f}")
+    print(f"simulate_ssp_ratio_vs_master_jacobi = {s / j:.3f}")
     print(f"master_us_per_step_median = {statistics.median(ours) * 1e6:.2f}")
 
 
