@@ -34,11 +34,11 @@ from fmus.common.jit_cache import load_kernel
 from fmus.common.pam import mas_volume
 from fmus.common.parameters import Parameter, resolve_parameters
 from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE, orifice_mass_flow
+from fmus.pam_plant.kernel_plant import KernelPlant
 
 _kernel = load_kernel("fmus.pam_plant.antagonistic_arm_kernel")
 
 _INF = math.inf
-_DEG = math.pi / 180.0
 
 #: models.md B.3, column P-nom ("nominal"); `PARAMETER_SETS` holds the P-cal changes
 PARAMETERS = (
@@ -190,7 +190,7 @@ def kernel_parameters(parameters: Mapping[str, float]) -> np.ndarray:
     return np.array([v[name] for name in _kernel.PARAMETER_LAYOUT], dtype=np.float64)
 
 
-class AntagonisticArm:
+class AntagonisticArm(KernelPlant):
     """Plant core of the 2-axis antagonistic PAM arm (FMU PamAntagonisticArm).
 
     Parameters
@@ -207,10 +207,12 @@ class AntagonisticArm:
 
     Notes
     -----
-    Inputs are clamped to [0, 10] V; a non-finite input is replaced by the closed
-    centre 5 V. After each `step`, `last_non_finite_inputs` and `last_clamped_inputs`
-    name the inputs concerned (empty tuples if none) and `non_finite_input_count`
-    counts all replacements, so a wrapper can log them.
+    Inputs are valve voltages [V], clamped to [0, 10] V; a non-finite input is
+    replaced by the closed centre 5 V. After each `step`, `last_non_finite_inputs` and
+    `last_clamped_inputs` name the inputs concerned (empty tuples if none) and
+    `non_finite_input_count` counts all replacements, so a wrapper can log them.
+    `stored_energy` is kinetic + gravity + gas energy [J]; `chamber_volumes` are
+    A1, B1, A2, B2 [m^3].
     """
 
     input_names = ("valve1_voltage", "valve2_voltage")
@@ -221,114 +223,27 @@ class AntagonisticArm:
                    "pam1b_absolute_pressure", "valve2_spool_position", "valve2_spool_rate",
                    "pam2a_absolute_pressure", "pam2b_absolute_pressure",
                    "joint1_angle", "joint2_angle", "joint1_velocity", "joint2_velocity")
-
-    def __init__(self, parameter_set: str = "calibrated",
-                 overrides: Mapping[str, float] | None = None) -> None:
-        self.parameter_set = parameter_set
-        self._parameters = resolve(parameter_set, overrides)
-        self._vector = kernel_parameters(self._parameters)
-        self._state = np.empty(_kernel.STATE_SIZE)
-        self.reset()
-        # load every compiled entry point now, so that no later call pays for it
-        _kernel.advance(self._state, np.full(2, _kernel.CENTRE_VOLTAGE), 0.0, self._vector)
-        _kernel.derivatives(self._state, np.full(2, _kernel.CENTRE_VOLTAGE), self._vector)
-
-    @property
-    def parameters(self) -> dict[str, float]:
-        """The resolved parameters (a copy)."""
-        return dict(self._parameters)
-
-    @property
-    def kernel_vector(self) -> np.ndarray:
-        """The kernel parameter vector (read-only view), for `kernel` functions."""
-        view = self._vector.view()
-        view.flags.writeable = False
-        return view
+    absolute_pressure_states = (2, 3, 6, 7)
+    plant_label = "antagonistic arm"
 
     #: the compiled kernel module (derivatives, advance, ...) for tests and tools
     kernel = _kernel
 
+    def __init__(self, parameter_set: str = "calibrated",
+                 overrides: Mapping[str, float] | None = None) -> None:
+        self.parameter_set = parameter_set
+        parameters = resolve(parameter_set, overrides)
+        super().__init__(parameters, kernel_parameters(parameters), np.full(2, _kernel.CENTRE_VOLTAGE))
+
     def initial_state(self) -> np.ndarray:
         """State at reset: spools centred, chambers at the null pressure, at rest."""
         x = np.zeros(_kernel.STATE_SIZE)
-        x[[2, 3, 6, 7]] = null_pressure(self._parameters)
+        x[list(self.absolute_pressure_states)] = null_pressure(self._parameters)
         x[8] = self._parameters["initial_joint1_angle"]
         x[9] = self._parameters["initial_joint2_angle"]
         return x
-
-    def reset(self) -> np.ndarray:
-        """Return to the initial state; returns the outputs there."""
-        self._state[:] = self.initial_state()
-        self.last_non_finite_inputs: tuple[str, ...] = ()
-        self.last_clamped_inputs: tuple[str, ...] = ()
-        self.non_finite_input_count = 0
-        return self.outputs()
-
-    def outputs(self) -> np.ndarray:
-        """Current outputs in `output_names` order (SI, gauge pressures)."""
-        return _kernel.outputs(self._state, self._vector)
-
-    def step(self, t: float, dt: float, inputs: Sequence[float]) -> np.ndarray:
-        """Advance from time `t` by `dt` [s] with `inputs` [V] held; returns the outputs.
-
-        The plant is autonomous, so `t` only documents the call; `dt` must be >= 0.
-
-        Raises
-        ------
-        FloatingPointError
-            If the integration diverged (state left as before the call).
-        """
-        if not dt >= 0.0 or dt == math.inf:
-            raise ValueError(f"step size dt must be finite and >= 0, got {dt!r}")
-        u = np.asarray(inputs, dtype=np.float64)
-        if u.shape != (2,):
-            raise ValueError(f"expected 2 inputs {self.input_names}, got shape {u.shape}")
-        y, non_finite, clamped, ok = _kernel.advance(self._state, u, dt, self._vector)
-        if not ok:
-            raise FloatingPointError(
-                f"antagonistic arm: the state became non-finite integrating from t = {t} s over {dt} s; "
-                f"the state before the step is kept")
-        if non_finite or clamped or self.last_non_finite_inputs or self.last_clamped_inputs:
-            self._record_input_faults(non_finite, clamped)
-        return y
-
-    def _record_input_faults(self, non_finite: int, clamped: int) -> None:
-        self.last_non_finite_inputs = tuple(n for i, n in enumerate(self.input_names) if non_finite >> i & 1)
-        self.last_clamped_inputs = tuple(n for i, n in enumerate(self.input_names) if clamped >> i & 1)
-        self.non_finite_input_count += len(self.last_non_finite_inputs)
-
-    def get_state(self) -> np.ndarray:
-        """The complete state (a copy), in `state_names` order."""
-        return self._state.copy()
-
-    def set_state(self, state: Sequence[float]) -> None:
-        """Restore a state from `get_state`.
-
-        Raises
-        ------
-        ValueError
-            Wrong length, a non-finite entry or a non-positive pressure.
-        """
-        x = np.asarray(state, dtype=np.float64)
-        if x.shape != (_kernel.STATE_SIZE,):
-            raise ValueError(f"state must have {_kernel.STATE_SIZE} entries, got shape {x.shape}")
-        if not np.all(np.isfinite(x)):
-            raise ValueError("state contains non-finite entries")
-        if np.any(x[[2, 3, 6, 7]] <= 0.0):
-            raise ValueError("state has a non-positive absolute pressure")
-        self._state[:] = x
 
     def derivatives(self, state: Sequence[float], inputs: Sequence[float]) -> np.ndarray:
         """dx/dt at `state` for voltages `inputs` [V] (no sanitising), e.g. to linearise."""
         return _kernel.derivatives(np.asarray(state, dtype=np.float64),
                                    np.asarray(inputs, dtype=np.float64), self._vector)
-
-    def stored_energy(self, state: Sequence[float] | None = None) -> float:
-        """Kinetic + gravity + gas energy [J] of `state` (default: the current one)."""
-        x = self._state if state is None else np.asarray(state, dtype=np.float64)
-        return float(_kernel.stored_energy(x, self._vector))
-
-    def chamber_volumes(self, state: Sequence[float] | None = None) -> np.ndarray:
-        """Chamber volumes [m^3] (A1, B1, A2, B2) of `state` (default: the current one)."""
-        x = self._state if state is None else np.asarray(state, dtype=np.float64)
-        return _kernel.chamber_volumes(x, self._vector)

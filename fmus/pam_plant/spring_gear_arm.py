@@ -39,6 +39,7 @@ from fmus.common.jit_cache import load_kernel
 from fmus.common.pam import TABLE3_COEFFICIENTS, dmsp_volume
 from fmus.common.parameters import Parameter, resolve_parameters
 from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE
+from fmus.pam_plant.kernel_plant import KernelPlant
 
 _kernel = load_kernel("fmus.pam_plant.spring_gear_arm_kernel")
 
@@ -133,7 +134,7 @@ def kernel_parameters(parameters: Mapping[str, float]) -> np.ndarray:
     return np.concatenate([mechanism, plant])
 
 
-class SpringGearArm:
+class SpringGearArm(KernelPlant):
     """Plant core of the seed-001 spring-gear arm (FMU PamSpringGearArm).
 
     Parameters
@@ -149,14 +150,17 @@ class SpringGearArm:
 
     Notes
     -----
-    Duty inputs are clamped to [0, 1]; a non-finite input is replaced by 0 (valve
-    closed). After each `step`, `last_non_finite_inputs` and `last_clamped_inputs`
-    name the inputs concerned (empty tuples if none) and `non_finite_input_count`
-    counts all replacements, so a wrapper can log them.
+    Inputs are duty cycles [-], clamped to [0, 1]; a non-finite input is replaced
+    by 0 (valve closed). After each `step`, `last_non_finite_inputs` and
+    `last_clamped_inputs` name the inputs concerned (empty tuples if none) and
+    `non_finite_input_count` counts all replacements, so a wrapper can log them.
 
     The state (`get_state`) is complete: joints, pressures, PWM phase and latched
     duties. After `reset` the phase equals the period, so the first step latches its
     inputs at once; periods start at the reset time plus multiples of the period.
+    `stored_energy` is kinetic + spring + muscle + gas + gravity energy [J];
+    `chamber_volumes` are those of PAM 1 and PAM 2 [m^3]. `kernel_vector` starts
+    with the mechanism vector.
     """
 
     input_names = ("pam1_inlet_duty", "pam1_exhaust_duty", "pam2_inlet_duty", "pam2_exhaust_duty")
@@ -167,30 +171,15 @@ class SpringGearArm:
                    "pam1_absolute_pressure", "pam2_absolute_pressure", "pwm_phase",
                    "pam1_inlet_latched_duty", "pam1_exhaust_latched_duty",
                    "pam2_inlet_latched_duty", "pam2_exhaust_latched_duty")
+    absolute_pressure_states = (4, 5)
+    plant_label = "spring-gear arm"
 
     #: the compiled kernel module (derivatives, advance, valve_open_window, ...)
     kernel = _kernel
 
     def __init__(self, overrides: Mapping[str, float] | None = None) -> None:
-        self._parameters = resolve(overrides)
-        self._vector = kernel_parameters(self._parameters)
-        self._state = np.empty(_kernel.STATE_SIZE)
-        self.reset()
-        # load every compiled entry point now, so that no later call pays for it
-        _kernel.advance(self._state, np.zeros(4), 0.0, self._vector)
-        _kernel.derivatives(self._state, np.zeros(4), self._vector)
-
-    @property
-    def parameters(self) -> dict[str, float]:
-        """The resolved parameters (a copy)."""
-        return dict(self._parameters)
-
-    @property
-    def kernel_vector(self) -> np.ndarray:
-        """The kernel parameter vector (read-only view); starts with the mechanism vector."""
-        view = self._vector.view()
-        view.flags.writeable = False
-        return view
+        parameters = resolve(overrides)
+        super().__init__(parameters, kernel_parameters(parameters), np.zeros(4))
 
     def initial_state(self) -> np.ndarray:
         """State at reset: initial angles at rest, initial pressures, PWM about to latch."""
@@ -203,74 +192,13 @@ class SpringGearArm:
         x[_kernel.PHASE] = v["pwm_period"]
         return x
 
-    def reset(self) -> np.ndarray:
-        """Return to the initial state; returns the outputs there."""
-        self._state[:] = self.initial_state()
-        self.last_non_finite_inputs: tuple[str, ...] = ()
-        self.last_clamped_inputs: tuple[str, ...] = ()
-        self.non_finite_input_count = 0
-        return self.outputs()
-
-    def outputs(self) -> np.ndarray:
-        """Current outputs in `output_names` order (SI, gauge pressures)."""
-        return _kernel.outputs(self._state, self._vector)
-
-    def step(self, t: float, dt: float, inputs: Sequence[float]) -> np.ndarray:
-        """Advance from time `t` by `dt` [s] with the duty `inputs` held; returns the outputs.
-
-        The plant keeps its own PWM phase, so `t` only documents the call; `dt` must
-        be >= 0.
-
-        Raises
-        ------
-        FloatingPointError
-            If the integration diverged (state left as before the call).
-        """
-        if not dt >= 0.0 or dt == math.inf:
-            raise ValueError(f"step size dt must be finite and >= 0, got {dt!r}")
-        u = np.asarray(inputs, dtype=np.float64)
-        if u.shape != (4,):
-            raise ValueError(f"expected 4 inputs {self.input_names}, got shape {u.shape}")
-        y, non_finite, clamped, ok = _kernel.advance(self._state, u, dt, self._vector)
-        if not ok:
-            raise FloatingPointError(
-                f"spring-gear arm: the state became non-finite integrating from t = {t} s over {dt} s; "
-                f"the state before the step is kept")
-        if non_finite or clamped or self.last_non_finite_inputs or self.last_clamped_inputs:
-            self._record_input_faults(non_finite, clamped)
-        return y
-
-    def _record_input_faults(self, non_finite: int, clamped: int) -> None:
-        self.last_non_finite_inputs = tuple(n for i, n in enumerate(self.input_names) if non_finite >> i & 1)
-        self.last_clamped_inputs = tuple(n for i, n in enumerate(self.input_names) if clamped >> i & 1)
-        self.non_finite_input_count += len(self.last_non_finite_inputs)
-
-    def get_state(self) -> np.ndarray:
-        """The complete state (a copy), in `state_names` order."""
-        return self._state.copy()
-
-    def set_state(self, state: Sequence[float]) -> None:
-        """Restore a state from `get_state`.
-
-        Raises
-        ------
-        ValueError
-            Wrong length, a non-finite entry, a non-positive pressure, a negative
-            PWM phase or a latched duty outside [0, 1].
-        """
-        x = np.asarray(state, dtype=np.float64)
-        if x.shape != (_kernel.STATE_SIZE,):
-            raise ValueError(f"state must have {_kernel.STATE_SIZE} entries, got shape {x.shape}")
-        if not np.all(np.isfinite(x)):
-            raise ValueError("state contains non-finite entries")
-        if np.any(x[4:6] <= 0.0):
-            raise ValueError("state has a non-positive absolute pressure")
+    def _check_state(self, x: np.ndarray) -> None:
+        """Refuse a negative PWM phase or a latched duty outside [0, 1]."""
         if x[_kernel.PHASE] < 0.0:
             raise ValueError("state has a negative PWM phase")
         duties = x[_kernel.LATCHED_DUTIES:]
         if np.any(duties < 0.0) or np.any(duties > 1.0):
             raise ValueError("state has a latched duty outside [0, 1]")
-        self._state[:] = x
 
     def derivatives(self, state: Sequence[float], valves: Sequence[float]) -> np.ndarray:
         """d/dt of the 6 ODE states at `state` with valve flags `valves` (1 open, 0 shut).
@@ -301,13 +229,3 @@ class SpringGearArm:
         x = np.array([angles[0], angles[1], rates[0], rates[1],
                       pam_pressures[0] + p_atm, pam_pressures[1] + p_atm], dtype=np.float64)
         return np.array(_kernel.joint_accelerations(x, self._vector))
-
-    def stored_energy(self, state: Sequence[float] | None = None) -> float:
-        """Kinetic + spring + muscle + gas + gravity energy [J] of `state` (default: current)."""
-        x = self._state if state is None else np.asarray(state, dtype=np.float64)
-        return float(_kernel.stored_energy(x, self._vector))
-
-    def chamber_volumes(self, state: Sequence[float] | None = None) -> np.ndarray:
-        """Volumes [m^3] of PAM 1 and PAM 2 at `state` (default: the current one)."""
-        x = self._state if state is None else np.asarray(state, dtype=np.float64)
-        return _kernel.chamber_volumes(x, self._vector)

@@ -1,0 +1,169 @@
+"""What the PAM plant cores share: a state integrated by a compiled numba kernel.
+
+`KernelPlant` holds the resolved parameters, the kernel's parameter vector and the
+state, and implements reset, stepping (with the input-fault record a wrapper logs),
+state access and the energy/volume queries. A plant core derives from it and adds
+its parameters, its initial state and its own state checks.
+"""
+from __future__ import annotations
+
+import math
+from types import ModuleType
+from typing import Mapping, Sequence
+
+import numpy as np
+
+
+class KernelPlant:
+    """Base of a plant core whose dynamics live in a compiled kernel module.
+
+    A subclass sets the class attributes below, implements `initial_state` (and
+    `derivatives`), and calls ``super().__init__`` with its resolved parameters.
+
+    Attributes
+    ----------
+    kernel : module
+        The compiled kernel (`fmus.common.jit_cache.load_kernel`): ``STATE_SIZE``,
+        ``advance(x, raw_inputs, dt, prm) -> (outputs, non_finite_mask,
+        clamped_mask, ok)``, ``derivatives``, ``outputs``, ``stored_energy``,
+        ``chamber_volumes``.
+    input_names, output_names, output_units, state_names : tuple of str
+        Signal names (docs/signals.md) and SI units of the outputs.
+    absolute_pressure_states : tuple of int
+        Indices of the absolute chamber pressures [Pa] in the state.
+    plant_label : str
+        How error messages name the plant.
+    last_non_finite_inputs, last_clamped_inputs : tuple of str
+        Inputs the kernel replaced or clamped during the last `step`.
+    non_finite_input_count : int
+        Non-finite inputs replaced since `reset`.
+    """
+
+    kernel: ModuleType
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    output_units: tuple[str, ...]
+    state_names: tuple[str, ...]
+    absolute_pressure_states: tuple[int, ...]
+    plant_label: str
+
+    def __init__(self, parameters: Mapping[str, float], vector: np.ndarray,
+                 idle_inputs: np.ndarray) -> None:
+        """Start at the initial state.
+
+        Parameters
+        ----------
+        parameters : mapping
+            Resolved, validated parameters (SI units).
+        vector : ndarray
+            The kernel's parameter vector built from `parameters`.
+        idle_inputs : ndarray
+            Inputs that leave the plant at rest (valves closed), used once to load
+            every compiled entry point now, so that no later call pays for it.
+        """
+        self._parameters = parameters
+        self._vector = vector
+        self._state = np.empty(self.kernel.STATE_SIZE)
+        self.reset()
+        self.kernel.advance(self._state, idle_inputs, 0.0, self._vector)
+        self.kernel.derivatives(self._state, idle_inputs, self._vector)
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        """The resolved parameters (a copy)."""
+        return dict(self._parameters)
+
+    @property
+    def kernel_vector(self) -> np.ndarray:
+        """The kernel parameter vector (read-only view), for `kernel` functions."""
+        view = self._vector.view()
+        view.flags.writeable = False
+        return view
+
+    def initial_state(self) -> np.ndarray:
+        """The state at reset, in `state_names` order (override)."""
+        raise NotImplementedError
+
+    def reset(self) -> np.ndarray:
+        """Return to the initial state; returns the outputs there."""
+        self._state[:] = self.initial_state()
+        self.last_non_finite_inputs: tuple[str, ...] = ()
+        self.last_clamped_inputs: tuple[str, ...] = ()
+        self.non_finite_input_count = 0
+        return self.outputs()
+
+    def outputs(self) -> np.ndarray:
+        """Current outputs in `output_names` order (SI, gauge pressures)."""
+        return self.kernel.outputs(self._state, self._vector)
+
+    def step(self, t: float, dt: float, inputs: Sequence[float]) -> np.ndarray:
+        """Advance from time `t` by `dt` [s] with `inputs` held; returns the outputs.
+
+        The inputs are in `input_names` order and units. The plant keeps all it
+        needs in its state, so `t` only documents the call; `dt` must be >= 0.
+
+        Raises
+        ------
+        ValueError
+            A negative or non-finite `dt`, or the wrong number of inputs.
+        FloatingPointError
+            If the integration diverged (state left as before the call).
+        """
+        if not dt >= 0.0 or dt == math.inf:
+            raise ValueError(f"step size dt must be finite and >= 0, got {dt!r}")
+        u = np.asarray(inputs, dtype=np.float64)
+        if u.shape != (len(self.input_names),):
+            raise ValueError(f"expected {len(self.input_names)} inputs {self.input_names}, got shape {u.shape}")
+        y, non_finite, clamped, ok = self.kernel.advance(self._state, u, dt, self._vector)
+        if not ok:
+            raise FloatingPointError(
+                f"{self.plant_label}: the state became non-finite integrating from t = {t} s over {dt} s; "
+                f"the state before the step is kept")
+        if non_finite or clamped or self.last_non_finite_inputs or self.last_clamped_inputs:
+            self._record_input_faults(non_finite, clamped)
+        return y
+
+    def _record_input_faults(self, non_finite: int, clamped: int) -> None:
+        self.last_non_finite_inputs = tuple(n for i, n in enumerate(self.input_names) if non_finite >> i & 1)
+        self.last_clamped_inputs = tuple(n for i, n in enumerate(self.input_names) if clamped >> i & 1)
+        self.non_finite_input_count += len(self.last_non_finite_inputs)
+
+    def get_state(self) -> np.ndarray:
+        """The complete state (a copy), in `state_names` order."""
+        return self._state.copy()
+
+    def set_state(self, state: Sequence[float]) -> None:
+        """Restore a state from `get_state`.
+
+        Raises
+        ------
+        ValueError
+            Wrong length, a non-finite entry, a non-positive pressure, or what the
+            plant's own `_check_state` refuses.
+        """
+        x = np.asarray(state, dtype=np.float64)
+        if x.shape != (self.kernel.STATE_SIZE,):
+            raise ValueError(f"state must have {self.kernel.STATE_SIZE} entries, got shape {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("state contains non-finite entries")
+        if np.any(x[list(self.absolute_pressure_states)] <= 0.0):
+            raise ValueError("state has a non-positive absolute pressure")
+        self._check_state(x)
+        self._state[:] = x
+
+    def _check_state(self, x: np.ndarray) -> None:
+        """Raise ValueError if the finite state `x` is impossible for this plant (override)."""
+
+    def stored_energy(self, state: Sequence[float] | None = None) -> float:
+        """Stored energy [J] of `state` (default: the current one).
+
+        The terms are listed by the kernel's ``stored_energy``; the sum is constant
+        with closed valves and no friction.
+        """
+        x = self._state if state is None else np.asarray(state, dtype=np.float64)
+        return float(self.kernel.stored_energy(x, self._vector))
+
+    def chamber_volumes(self, state: Sequence[float] | None = None) -> np.ndarray:
+        """Chamber volumes [m^3] of `state` (default: the current one), in state order."""
+        x = self._state if state is None else np.asarray(state, dtype=np.float64)
+        return self.kernel.chamber_volumes(x, self._vector)

@@ -1,0 +1,90 @@
+"""The FMI layer shared by the wrappers of the `KernelPlant` cores (PamAntagonisticArm,
+PamSpringGearArm): outputs, stepping with finite-input check and clamp warnings, state."""
+import math
+
+import numpy as np
+
+from fmus.fmu_base import PamFmuBase
+
+
+class PlantFmuBase(PamFmuBase):
+    """Wrapper of a `fmus.pam_plant.kernel_plant.KernelPlant` core.
+
+    A subclass sets the class attributes below and implements `register_parameters`,
+    `input_description` and `make_core`. Variables are registered in the order
+    parameters, inputs (`core_class.input_names`), outputs.
+
+    Attributes
+    ----------
+    core_class : type
+        The plant core; its `input_names`, `output_names` and `output_units` are the
+        FMU's inputs and outputs.
+    output_descriptions : dict
+        Output name -> description for the model description.
+    input_unit : str
+        Unit of every input, as the FMU declares it ("V", "1").
+    input_start : float
+        Start value of every input (valves closed), in `input_unit`.
+    input_range : str
+        The range the core clamps inputs to, for the warning ("0-10 V").
+    """
+
+    core_class: type
+    output_descriptions: dict
+    input_unit: str
+    input_start: float
+    input_range: str
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.register_parameters()
+        for name in self.core_class.input_names:
+            self.add_real(name, "input", self.input_unit, self.input_description(name), start=self.input_start)
+        for name, unit in zip(self.core_class.output_names, self.core_class.output_units):
+            self.add_real(name, "output", unit, self.output_descriptions[name])
+        self.core = None
+        self._inputs = np.zeros(len(self.core_class.input_names))
+        self._warned_clamped = set()
+
+    def register_parameters(self):
+        """Register the parameter variables (override)."""
+        raise NotImplementedError
+
+    def input_description(self, name):
+        """Description of the input `name` for the model description (override)."""
+        raise NotImplementedError
+
+    def make_core(self):
+        """Build the core from the parameter variables (override)."""
+        raise NotImplementedError
+
+    def initialize(self):
+        self.core = self.make_core()
+        self._warned_clamped = set()
+        self._publish(self.core.outputs())
+
+    def _publish(self, outputs):
+        for name, value in zip(self.core_class.output_names, outputs):
+            setattr(self, name, float(value))
+
+    def step(self, current_time, step_size):
+        for index, name in enumerate(self.core_class.input_names):
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                return self.error(f"{name} is not finite ({value!r}); step refused, state unchanged")
+            self._inputs[index] = value
+        self._publish(self.core.step(current_time, step_size, self._inputs))
+        for name in self.core.last_clamped_inputs:
+            if name not in self._warned_clamped:
+                self._warned_clamped.add(name)
+                unit = "" if self.input_unit == "1" else f" {self.input_unit}"
+                self.warn(f"{name} = {getattr(self, name)!r}{unit} is outside {self.input_range} and is "
+                          "clamped (logged once per input)")
+        return True
+
+    def core_state(self):
+        return {"state": self.core.get_state().tolist(), "warned_clamped": sorted(self._warned_clamped)}
+
+    def restore_core_state(self, state):
+        self.core.set_state(state["state"])
+        self._warned_clamped = set(state["warned_clamped"])
