@@ -19,6 +19,7 @@ from numba import njit
 
 from fmus.common import planar_two_link
 from fmus.common.friction import end_stop_torque, smooth_friction
+from fmus.common.input_limits import clamp_inputs
 from fmus.common.pam import mas_force, mas_volume, mas_volume_rate
 from fmus.common.pneumatics import (chamber_gas_energy, chamber_pressure_rate,
                                     orifice_mass_flow, series_conductance)
@@ -182,30 +183,10 @@ def outputs(x, prm):
 
 
 @njit(cache=True, error_model="numpy")
-def sanitize_voltages(raw):
-    """Clamp to [0, 10] V; non-finite -> 5 V. Returns (voltages, non-finite mask, clamped mask)."""
-    voltages = np.empty(2)
-    non_finite = 0
-    clamped = 0
-    for i in range(2):
-        v = raw[i]
-        if not np.isfinite(v):
-            v = CENTRE_VOLTAGE
-            non_finite |= 1 << i
-        elif v < 0.0:
-            v = 0.0
-            clamped |= 1 << i
-        elif v > MAX_VOLTAGE:
-            v = MAX_VOLTAGE
-            clamped |= 1 << i
-        voltages[i] = v
-    return voltages, non_finite, clamped
-
-
-@njit(cache=True, error_model="numpy")
 def advance(x, raw_voltages, dt, prm):
     """Integrate `x` in place over `dt` [s] with the (sanitised) voltages held.
 
+    Voltages are clamped to [0, 10] V, a non-finite one becomes 5 V (closed centre).
     Classical RK4 with n = ceil(dt / integration_step) equal sub-steps.
 
     Returns
@@ -215,7 +196,7 @@ def advance(x, raw_voltages, dt, prm):
         i of a mask refers to input i. ``ok`` is False if the integration produced a
         non-finite state; `x` is then left as it was before the call.
     """
-    voltages, non_finite, clamped = sanitize_voltages(raw_voltages)
+    voltages, non_finite, clamped = clamp_inputs(raw_voltages, 0.0, MAX_VOLTAGE, CENTRE_VOLTAGE)
     start = x.copy()
     n = substep_count(dt, prm[INTEGRATION_STEP])
     h = dt / n if n > 0 else 0.0
@@ -233,10 +214,10 @@ def advance(x, raw_voltages, dt, prm):
         rk4_stage(x, k3, h, stage)
         derivatives_into(stage, voltages, prm, k4)
         rk4_update(x, k1, k2, k3, k4, h)
-    if not all_finite(x):
+    ok = all_finite(x)
+    if not ok:
         x[:] = start
-        return outputs(x, prm), non_finite, clamped, False
-    return outputs(x, prm), non_finite, clamped, True
+    return outputs(x, prm), non_finite, clamped, ok
 
 
 @njit(cache=True, error_model="numpy")

@@ -21,6 +21,7 @@ from numba.extending import register_jitable
 from fmus.common import planar_two_link
 from fmus.common import spring_gear_kinematics as sgk
 from fmus.common.friction import end_stop_torque, smooth_friction
+from fmus.common.input_limits import clamp_inputs
 from fmus.common.pam import (PASCAL_PER_BAR, dmsp_elastic_energy, dmsp_static_force,
                              dmsp_volume, dmsp_volume_rate)
 from fmus.common.pneumatics import chamber_gas_energy, chamber_pressure_rate, orifice_mass_flow
@@ -198,31 +199,11 @@ def outputs(x, prm):
 
 
 @njit(cache=True, error_model="numpy")
-def sanitize_duties(raw):
-    """Clamp to [0, 1]; non-finite -> 0 (closed). Returns (duties, non-finite mask, clamped mask)."""
-    duties = np.empty(4)
-    non_finite = 0
-    clamped = 0
-    for i in range(4):
-        d = raw[i]
-        if not np.isfinite(d):
-            d = 0.0
-            non_finite |= 1 << i
-        elif d < 0.0:
-            d = 0.0
-            clamped |= 1 << i
-        elif d > 1.0:
-            d = 1.0
-            clamped |= 1 << i
-        duties[i] = d
-    return duties, non_finite, clamped
-
-
-@njit(cache=True, error_model="numpy")
 def advance(x, raw_duties, dt, prm):
     """Integrate `x` in place over `dt` [s] with the (sanitised) duty inputs held.
 
-    The PWM waveform is generated here: at each period start the duties are
+    Duties are clamped to [0, 1], a non-finite one becomes 0 (closed). The PWM
+    waveform is generated here: at each period start the duties are
     latched; the step is split exactly at every valve switching instant, and each
     segment between instants is integrated with equal RK4 sub-steps of at most
     `integration_step`, the valve flags constant.
@@ -234,7 +215,7 @@ def advance(x, raw_duties, dt, prm):
         i of a mask refers to input i. ``ok`` is False if the integration produced a
         non-finite state; `x` is then left as it was before the call.
     """
-    duties, non_finite, clamped = sanitize_duties(raw_duties)
+    duties, non_finite, clamped = clamp_inputs(raw_duties, 0.0, 1.0, 0.0)
     start = x.copy()
     coefficients = prm[PAM_COEFFICIENTS:PAM_COEFFICIENTS + 8]
     period = prm[PWM_PERIOD]
@@ -287,10 +268,10 @@ def advance(x, raw_duties, dt, prm):
             break
         x[PHASE] = next_event
         remaining -= segment
-    if not all_finite(x):
+    ok = all_finite(x)
+    if not ok:
         x[:] = start
-        return outputs(x, prm), non_finite, clamped, False
-    return outputs(x, prm), non_finite, clamped, True
+    return outputs(x, prm), non_finite, clamped, ok
 
 
 @njit(cache=True, error_model="numpy")
