@@ -1,4 +1,5 @@
-"""Shared fixtures: every FMU is built once per test session into a temporary folder."""
+"""Shared fixtures: every FMU is built once per test session into a temporary folder; the
+`pamcosim` CLI run in-process against those FMUs."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -18,3 +19,24 @@ def fmu_dir(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("fmus")
     build_all(out, catalog=tuple(CATALOG) + TEST_FMUS)
     return out
+
+
+@pytest.fixture
+def env_fmus(fmu_dir, monkeypatch):
+    """`fmu_dir`, also set as ``PAMCOSIM_FMU_DIR`` so the CLI finds the FMUs there."""
+    monkeypatch.setenv("PAMCOSIM_FMU_DIR", str(fmu_dir))
+    return fmu_dir
+
+
+@pytest.fixture
+def run_cli(capsys):
+    """Run ``pamcosim *argv`` in-process; returns (exit code, stdout, stderr)."""
+
+    from orchestrator.cli import main
+
+    def run(*argv):
+        code = main(list(argv))
+        captured = capsys.readouterr()
+        return code, captured.out, captured.err
+
+    return run

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from fmus.pam_plant.link_model import link_transfer_function
-from orchestrator.cli import main
 from orchestrator.identification.data import RawRecord
 from orchestrator.identification.experiment import PLANTS, experiment_system
 from orchestrator.identification.prbs import Prbs
@@ -17,21 +16,9 @@ from orchestrator.identification.prbs import Prbs
 QUICK = ["--duration", "10", "--ga-generations", "5", "--nn-max-nfev", "3", "--hidden-units", "3"]
 
 
-@pytest.fixture
-def env_fmus(fmu_dir, monkeypatch):
-    monkeypatch.setenv("PAMCOSIM_FMU_DIR", str(fmu_dir))
-    return fmu_dir
-
-
-def run_cli(capsys, *argv):
-    code = main(list(argv))
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-def test_identify_link2_recovers_its_zoh_arx_and_emits_it_for_strpp(env_fmus, tmp_path, capsys):
+def test_identify_link2_recovers_its_zoh_arx_and_emits_it_for_strpp(env_fmus, tmp_path, run_cli):
     out = tmp_path / "id"
-    code, stdout, _ = run_cli(capsys, "identify", "--plant", "link", "--joint", "2", "--out", str(out),
+    code, stdout, _ = run_cli("identify", "--plant", "link", "--joint", "2", "--out", str(out),
                               "--emit", "strpp", "--strpp-instance", "strpp", *QUICK)
     assert code == 0
     for name in ("results.csv", "summary.json", "identification_raw.csv", "identification.json",
@@ -54,11 +41,11 @@ def test_identify_link2_recovers_its_zoh_arx_and_emits_it_for_strpp(env_fmus, tm
     assert "val. sim. fit %" in stdout and "ls_arx" in stdout
 
 
-def test_identify_refits_a_saved_record(env_fmus, tmp_path, capsys):
+def test_identify_refits_a_saved_record(env_fmus, tmp_path, run_cli):
     first = tmp_path / "first"
-    assert run_cli(capsys, "identify", "--plant", "link", "--joint", "1", "--out", str(first),
+    assert run_cli("identify", "--plant", "link", "--joint", "1", "--out", str(first),
                    "--methods", "ls_arx", *QUICK)[0] == 0
-    code, _, _ = run_cli(capsys, "identify", "--data", str(first / "identification_raw.csv"),
+    code, _, _ = run_cli("identify", "--data", str(first / "identification_raw.csv"),
                          "--out", str(tmp_path / "again"), "--methods", "ls_arx", *QUICK)
     assert code == 0
     before = json.loads((first / "identification.json").read_text())["models"]["ls_arx"]["theta"]
@@ -73,24 +60,24 @@ def test_identify_refits_a_saved_record(env_fmus, tmp_path, capsys):
     (["--plant", "link", "--joint", "1", "--set", "plant.no_such=1"], "plant: unknown parameter 'no_such'"),
     (["--data", "missing.csv"], "--data: file not found: missing.csv"),
 ])
-def test_bad_identify_input_gives_a_clear_error(env_fmus, tmp_path, capsys, argv, message):
-    code, _, err = run_cli(capsys, "identify", *QUICK, *argv, "--out", str(tmp_path / "r"))
+def test_bad_identify_input_gives_a_clear_error(env_fmus, tmp_path, run_cli, argv, message):
+    code, _, err = run_cli("identify", *QUICK, *argv, "--out", str(tmp_path / "r"))
     assert code == 2
     assert err.startswith("pamcosim: error: ") and message in err
 
 
-def test_identify_names_a_missing_plant_fmu(tmp_path, monkeypatch, capsys):
+def test_identify_names_a_missing_plant_fmu(tmp_path, monkeypatch, run_cli):
     empty = tmp_path / "no_fmus"
     empty.mkdir()
     monkeypatch.setenv("PAMCOSIM_FMU_DIR", str(empty))
-    code, _, err = run_cli(capsys, "identify", *QUICK, "--plant", "antagonistic", "--joint", "1",
+    code, _, err = run_cli("identify", *QUICK, "--plant", "antagonistic", "--joint", "1",
                            "--out", str(tmp_path / "r"))
     assert code == 2 and err.startswith("pamcosim: error: ") and "run `pamcosim build`" in err
 
 
-def test_identify_runs_on_the_physical_antagonistic_arm(env_fmus, tmp_path, capsys):
+def test_identify_runs_on_the_physical_antagonistic_arm(env_fmus, tmp_path, run_cli):
     out = tmp_path / "id"
-    code, _, _ = run_cli(capsys, "identify", "--plant", "antagonistic", "--joint", "2", "--out", str(out),
+    code, _, _ = run_cli("identify", "--plant", "antagonistic", "--joint", "2", "--out", str(out),
                          "--methods", "ls_arx", *QUICK)
     assert code == 0
     raw = RawRecord.load_csv(out / "identification_raw.csv")
@@ -98,12 +85,12 @@ def test_identify_runs_on_the_physical_antagonistic_arm(env_fmus, tmp_path, caps
     assert 2.0 < np.ptp(raw.joint_angle) < 40.0  # P-cal joint 2: some 10 deg/V around 5 V
 
 
-def test_identify_names_the_nan_row_of_a_saved_record(tmp_path, capsys):
+def test_identify_names_the_nan_row_of_a_saved_record(tmp_path, run_cli):
     time = 0.01 * np.arange(1000)
     angle = np.sin(time)
     angle[123] = np.nan
     RawRecord(time, np.where(np.sin(7 * time) > 0, 5.5, 4.5), angle).save_csv(tmp_path / "raw.csv")
-    code, _, err = run_cli(capsys, "identify", "--data", str(tmp_path / "raw.csv"), "--out",
+    code, _, err = run_cli("identify", "--data", str(tmp_path / "raw.csv"), "--out",
                            str(tmp_path / "r"), "--methods", "ls_arx", *QUICK)
     assert code == 2 and "column 'y'" in err and "row 123 (t = 1.23 s)" in err
 
@@ -117,13 +104,13 @@ def test_antagonistic_experiment_excites_one_valve_and_holds_the_other_at_5_volt
     assert system.components["valve_hold"].parameters == {"kind": "constant", "unit": "V", "value": 5.0}
 
 
-def test_emitted_strpp_parameters_start_the_strpp_scenario(env_fmus, tmp_path, capsys):
+def test_emitted_strpp_parameters_start_the_strpp_scenario(env_fmus, tmp_path, run_cli):
     identified = tmp_path / "id"
-    assert run_cli(capsys, "identify", "--plant", "link", "--joint", "1", "--out", str(identified),
+    assert run_cli("identify", "--plant", "link", "--joint", "1", "--out", str(identified),
                    "--methods", "ls_arx", "oe_arx", "--emit", "strpp", "--strpp-instance", "controller_ramp",
                    "--strpp-instance", "controller_sine", *QUICK)[0] == 0
     emitted = tomllib.loads((identified / "strpp_initial.toml").read_text())
-    code, _, err = run_cli(capsys, "run", "strpp-link1", "--params", str(identified / "strpp_initial.toml"),
+    code, _, err = run_cli("run", "strpp-link1", "--params", str(identified / "strpp_initial.toml"),
                            "--out", str(tmp_path / "run"), "--stop-time", "0.5", "--no-plots")
     assert code == 0, err
     parameters = json.loads((tmp_path / "run" / "summary.json").read_text())["parameters"]
