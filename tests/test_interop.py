@@ -51,20 +51,7 @@ def test_ssp_export_is_valid_and_runs_back_identically(fmu_dir, tmp_path, name):
 
 
 # Known deviations from libcosim, each with its cause (strict: the mark must go once fixed)
-LIBCOSIM_KNOWN_DEVIATIONS = {
-    "strpp-antagonistic": "PamAntagonisticArm integrates the step size as given: libcosim's nanosecond clock "
-                          "passes t(k+1) - t(k) = 0.010000000000000009 s, our master 0.01 s, and the closed loop "
-                          "grows the last-bit difference to 5.9e-9 relative in 5 s (the link model quantises its "
-                          "step to 1 ps for this reason; the same fix belongs in the arm core)",
-}
-
-
-def libcosim_cases():
-    return [pytest.param(name, marks=pytest.mark.xfail(strict=True, reason=LIBCOSIM_KNOWN_DEVIATIONS[name]))
-            if name in LIBCOSIM_KNOWN_DEVIATIONS else name for name in closed_loop_scenarios()]
-
-
-@pytest.mark.parametrize("name", libcosim_cases())
+@pytest.mark.parametrize("name", closed_loop_scenarios())
 def test_libcosim_matches_our_jacobi_master(fmu_dir, name):
     pytest.importorskip("libcosimpy")
     from orchestrator.crosscheck import crosscheck

@@ -100,7 +100,9 @@ class KernelPlant:
         """Advance from time `t` by `dt` [s] with `inputs` held; returns the outputs.
 
         The inputs are in `input_names` order and units. The plant keeps all it
-        needs in its state, so `t` only documents the call; `dt` must be >= 0.
+        needs in its state, so `t` only documents the call; `dt` must be >= 0. `dt` is
+        rounded to 1 ps first: masters whose clocks differ in the last bit (libcosim's
+        integer nanoseconds give 0.010000000000000009 s for 10 ms) then integrate alike.
 
         Raises
         ------
@@ -111,6 +113,7 @@ class KernelPlant:
         """
         if not dt >= 0.0 or dt == math.inf:
             raise ValueError(f"step size dt must be finite and >= 0, got {dt!r}")
+        dt = round(dt, 12)
         u = np.asarray(inputs, dtype=np.float64)
         if u.shape != (len(self.input_names),):
             raise ValueError(f"expected {len(self.input_names)} inputs {self.input_names}, got shape {u.shape}")
