@@ -81,7 +81,7 @@ td,th{{border:1px solid #ccc;padding:2px 6px;vertical-align:top}}code{{white-spa
 <h2>Interface</h2>
 <p>FMI 2.0 co-simulation, built by pam-cosim with pythonfmu {e(md.generationTool or '')}. Every Real is SI
 on the wire; display units are declared in the model description. The FMU needs a Python 3.11
-environment with numpy, scipy and python-control (see the project README for non-Python hosts).
+environment with numpy, scipy, numba and python-control (see the project README for non-Python hosts).
 Invalid parameters are logged as errors at initialisation and every step is then refused with
 fmi2Discard; a non-finite input refuses the step without changing the state.</p>
 {default}

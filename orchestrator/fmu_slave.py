@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import atexit
 import ctypes
+from collections import deque
 import shutil
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -94,7 +95,8 @@ class FmuSlave(Slave):
         self.inputs = tuple(signal_of(self.model_description, self._variable(n, "input")) for n in in_names)
         self.outputs = tuple(signal_of(self.model_description, self._variable(n, ("output", "local")))
                              for n in out_names)
-        self.messages: list[tuple[str, str]] = []
+        #: the FMU's log, (status, message); bounded so a chatty FMU cannot grow it forever
+        self.messages: deque = deque(maxlen=10000)
         self._fmu = None
         self._unzip_dir = None
 

@@ -151,6 +151,9 @@ class Master:
                     gather.append(len(constants))  # resolved below
                     constants.append((len(self.ports), len(gather) - 1, wanted.start))
             every = int(round(slave.step_size / self.macro_step))
+            if abs(every * self.macro_step - slave.step_size) > 1e-9 * slave.step_size:
+                raise ScenarioError(f"{system.name}: step {slave.step_size} s of {name} is not a multiple "
+                                    f"of the macro step {self.macro_step} s")
             self.ports.append(_Port(slave, every, np.array(gather, dtype=np.intp), *spans[name]))
         self.values = np.zeros(position + len(constants))
         for k, (port_i, slot, start) in enumerate(constants):
@@ -248,6 +251,8 @@ class Master:
             status = f"interrupted at t = {t:.6g} s"
         except (SlaveError, ScenarioError, OSError, ValueError) as error:
             status = f"error at t = {t:.6g} s: {error}"
+        except Exception as error:  # anything else still ends the run with its summary
+            status = f"error at t = {t:.6g} s: {type(error).__name__}: {error}"
         finally:
             recorder.write_block(fill)
             if previous_handler is not None:

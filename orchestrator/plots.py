@@ -10,10 +10,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-def _label(signal) -> str:
-    return f"{signal.name} [{signal.shown_unit}]"
-
-
 def tracking_figure(path: Path, title: str, time, reference, measured, controls) -> Path:
     """Three panels: reference and measured, error, control signals (values in display units).
 

@@ -19,7 +19,7 @@ from orchestrator import metrics, plots
 from orchestrator.fmu_slave import FmuSlave
 from orchestrator.master import Master
 from orchestrator.recorder import Recorder
-from orchestrator.slave import Slave, SlaveError
+from orchestrator.slave import Signal, Slave, SlaveError
 from orchestrator.system import ScenarioError, System
 
 

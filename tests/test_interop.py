@@ -99,6 +99,7 @@ def libpython() -> Path:
 
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler")
+@pytest.mark.skipif(not sysconfig.get_config_var("Py_ENABLE_SHARED"), reason="needs a shared libpython")
 def test_c_host_loads_and_steps_the_link_model_like_fmpy(fmu_dir, tmp_path):
     host = tmp_path / "fmu_host"
     headers = Path(fmpy.__file__).parent / "c-code"
@@ -133,3 +134,4 @@ def test_c_host_loads_and_steps_the_link_model_like_fmpy(fmu_dir, tmp_path):
     without_preload = subprocess.run(args, env={k: v for k, v in env.items() if k != "LD_PRELOAD"},
                                      capture_output=True, text=True, timeout=60)
     assert without_preload.returncode != 0  # the documented trap: libpython must be preloaded
+

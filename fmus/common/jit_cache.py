@@ -69,6 +69,26 @@ def _write_atomically(target: Path, content: bytes) -> None:
         raise
 
 
+_codegen_ready = False
+
+
+def _compile_once_in_this_process() -> None:
+    """Compile one trivial function before any kernel is loaded from numba's cache.
+
+    Seen with numba 0.68 / llvmlite 0.50 inside pythonfmu FMUs: a host process that
+    only *loads* cached kernels (compiles nothing itself) intermittently aborts at exit
+    with heap corruption ("corrupted double-linked list"), after the simulation is over
+    and its results are delivered; `fmpy.simulate_fmu` on a plant FMU hit it in about
+    half the runs. One real compilation first (0.1-0.4 s, once per process) brought it
+    to 0 of 30 runs from one folder, but still 2 of 20 from another: a mitigation, not a
+    fix (README, "Known limitations").
+    """
+    global _codegen_ready
+    if not _codegen_ready:
+        numba.njit(lambda x: x + 1)(1)
+        _codegen_ready = True
+
+
 def load_kernel(module_name: str) -> ModuleType:
     """Import the numba kernel module `module_name` from its persistent copy.
 
@@ -101,6 +121,7 @@ def load_kernel(module_name: str) -> ModuleType:
         warnings.warn(f"kernel cache {copy.parent} not writable ({error}); "
                       f"{module_name} compiles in every process", RuntimeWarning, stacklevel=2)
         return importlib.import_module(module_name)
+    _compile_once_in_this_process()
     cached_spec = importlib.util.spec_from_file_location(cached_name, copy)
     module = importlib.util.module_from_spec(cached_spec)
     sys.modules[cached_name] = module

@@ -13,6 +13,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from fmus.common.time_grid import quantise_time
+
 
 class KernelPlant:
     """Base of a plant core whose dynamics live in a compiled kernel module.
@@ -101,8 +103,7 @@ class KernelPlant:
 
         The inputs are in `input_names` order and units. The plant keeps all it
         needs in its state, so `t` only documents the call; `dt` must be >= 0. `dt` is
-        rounded to 1 ps first: masters whose clocks differ in the last bit (libcosim's
-        integer nanoseconds give 0.010000000000000009 s for 10 ms) then integrate alike.
+        rounded to 1 ps first (`fmus.common.time_grid.quantise_time`).
 
         Raises
         ------
@@ -113,7 +114,7 @@ class KernelPlant:
         """
         if not dt >= 0.0 or dt == math.inf:
             raise ValueError(f"step size dt must be finite and >= 0, got {dt!r}")
-        dt = round(dt, 12)
+        dt = quantise_time(dt)
         u = np.asarray(inputs, dtype=np.float64)
         if u.shape != (len(self.input_names),):
             raise ValueError(f"expected {len(self.input_names)} inputs {self.input_names}, got shape {u.shape}")

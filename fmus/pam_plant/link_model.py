@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
+from fmus.common.time_grid import quantise_time
+
 #: Fig. 9 transfer functions: (numerator, denominator) in s, deg/V
 LINK_TRANSFER_FUNCTIONS = {
     1: ([154.2, 131.1], [1.0, 6.337, 12.39]),
@@ -77,6 +79,8 @@ class LinkModelParameters:
             raise ValueError(f"noise_power must be >= 0, got {self.noise_power!r}")
         if not self.noise_sample_time > 0.0:
             raise ValueError(f"noise_sample_time must be > 0 s, got {self.noise_sample_time!r}")
+        if not self.noise_seed >= 0:
+            raise ValueError(f"noise_seed must be >= 0, got {self.noise_seed!r}")
 
 
 class _ZohCache:
@@ -87,9 +91,9 @@ class _ZohCache:
         self._cache: dict = {}
 
     def matrices(self, dt: float):
-        # Step lengths are quantised to 1 ps and discretised at the quantised value: the last-bit
-        # drift of t + h - t between masters (or between segments) then gives identical matrices.
-        key = round(dt, 12)
+        # discretised at the quantised step: the last-bit drift of step lengths between masters
+        # (or between noise segments) then gives identical matrices
+        key = quantise_time(dt)
         if key not in self._cache:
             discrete = control.sample_system(self.system, key, "zoh")
             self._cache[key] = (np.asarray(discrete.A, float), np.asarray(discrete.B, float)[:, 0])
@@ -132,6 +136,7 @@ class LinkModel:
 
     def step(self, dt: float, voltage: float) -> float:
         """Advance by `dt` [s] with `voltage` [V] held; return the angle [deg] at the end."""
+        dt = quantise_time(dt)
         deviation = self.clamp_voltage(voltage) - self.parameters.voltage_centre
         a, b = self._plant.matrices(dt)
         self.plant_state = a @ self.plant_state + b * deviation

@@ -140,7 +140,7 @@ class PdFfPwmController(PamFmuBase):
             try:
                 while core.sample_instant(core.sample_index) < end - tolerance:
                     core.step(angles, pressures, demands)
-            except ValueError as error:
+            except Exception as error:  # any failure: the state goes back to the step's start
                 core.set_state(saved)
                 self._close_valves()
                 return self.error(f"controller sample at t = {core.sample_instant(first)!r} s refused: {error}; "

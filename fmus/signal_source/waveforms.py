@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 from scipy.signal import max_len_seq
 
+from fmus.common.time_grid import quantise_time
+
 #: setting unit -> (SI unit, factor to SI)
 UNIT_TO_SI = {
     "deg": ("rad", math.pi / 180.0),
@@ -144,9 +146,8 @@ class Waveform:
     def value(self, t: float) -> float:
         """The waveform at time `t` [s], in SI units.
 
-        `t` is first rounded to 1 ps: masters whose time arithmetic differs in the last bit
-        (k·h against an integer nanosecond clock) then see identical references."""
-        return self._to_si * self._in_unit(round(t, 12))
+        `t` is first rounded to 1 ps (`fmus.common.time_grid.quantise_time`)."""
+        return self._to_si * self._in_unit(quantise_time(t))
 
     def _in_unit(self, t: float) -> float:
         s, kind = self.settings, self.kind

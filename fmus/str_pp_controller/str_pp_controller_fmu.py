@@ -106,7 +106,7 @@ class StrPpController(PamFmuBase):
             while self._sample_instant(self._next_sample) < end - tolerance:
                 self.core.step(reference_deg, measured_deg)
                 self._next_sample += 1
-        except ValueError as error:
+        except Exception as error:  # any failure: the state goes back to the step's start
             self.core.set_state(saved_state)
             self._next_sample = saved_index
             return self.error(f"controller sample at t = {self._sample_instant(saved_index)!r} s refused: {error}")
