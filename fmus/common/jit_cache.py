@@ -75,13 +75,16 @@ _codegen_ready = False
 def _compile_once_in_this_process() -> None:
     """Compile one trivial function before any kernel is loaded from numba's cache.
 
-    Seen with numba 0.68 / llvmlite 0.50 inside pythonfmu FMUs: a host process that
-    only *loads* cached kernels (compiles nothing itself) intermittently aborts at exit
-    with heap corruption ("corrupted double-linked list"), after the simulation is over
-    and its results are delivered; `fmpy.simulate_fmu` on a plant FMU hit it in about
-    half the runs. One real compilation first (0.1-0.4 s, once per process) brought it
-    to 0 of 30 runs from one folder, but still 2 of 20 from another: a mitigation, not a
-    fix (README, "Known limitations").
+    A mitigation for a bug outside this project: pythonfmu 0.7's binary runs
+    ``finalizePythonInterpreter`` at process exit and reads an object that an earlier exit
+    handler already freed (valgrind: "Invalid read ... inside a block of size 128 free'd",
+    allocated by ``pythonfmu::createInstance``). Whether that use-after-free corrupts the
+    heap depends on how the freed memory was reused; with cached numba kernels it made
+    ``fmpy.simulate_fmu`` on a plant FMU abort at exit in about half the runs ("corrupted
+    double-linked list", after all results were delivered). One real compilation first
+    (0.1-0.4 s, once per process) changes the allocation pattern: 0 of 30 to 2 of 20 runs
+    aborted afterwards. It lowers the rate, it does not fix pythonfmu (README, "Known
+    limitations").
     """
     global _codegen_ready
     if not _codegen_ready:
