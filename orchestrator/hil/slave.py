@@ -58,6 +58,10 @@ class HilLinkError(SlaveError):
         self.fault = fault
 
 
+#: round-trip times kept for the percentiles in `LinkStatistics.summary`
+ROUND_TRIPS_KEPT = 1 << 18
+
+
 @dataclass
 class LinkStatistics:
     """Counters of one HIL session.
@@ -82,8 +86,9 @@ class LinkStatistics:
         Received frames that failed COBS, CRC or payload decoding.
     late_frames : int
         TELEMETRY received for an earlier step (late answers, duplicates).
-    round_trip_s : list of float
-        Per successful step, time from the first COMMAND write to its TELEMETRY [s].
+    round_trip_s : deque of float
+        Per successful step, time from the first COMMAND write to its TELEMETRY [s]; the
+        newest `ROUND_TRIPS_KEPT` (about 14 min at 200 Hz), so a long run's memory stays bounded.
     safe_acknowledged : bool
         Whether the rig answered the last SAFE.
     """
@@ -97,7 +102,7 @@ class LinkStatistics:
     consecutive_lost_steps: int = 0
     corrupt_frames: int = 0
     late_frames: int = 0
-    round_trip_s: list[float] = field(default_factory=list)
+    round_trip_s: deque = field(default_factory=lambda: deque(maxlen=ROUND_TRIPS_KEPT))
     safe_acknowledged: bool = False
 
     def summary(self) -> dict[str, float | int | bool]:
