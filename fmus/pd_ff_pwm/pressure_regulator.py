@@ -16,9 +16,10 @@ dead time (31) and the tolerance band (32) and selects one valve (never both).
 """
 from __future__ import annotations
 
-import bisect
 import math
 from typing import Sequence
+
+import numpy as np
 
 __all__ = ["SEED001_DUTY_GRID", "SEED001_INLET_ALPHA", "SEED001_EXHAUST_ALPHA", "PressureRegulator"]
 
@@ -133,7 +134,7 @@ class PressureRegulator:
             raise ValueError(f"duty must lie in [-1, 1], got {duty!r}")
         inflating = duty >= 0.0
         table = self._inlet if inflating else self._exhaust
-        alpha = _interpolate(abs(duty), self._duty, table)
+        alpha = float(np.interp(abs(duty), self._duty, table))
         upstream, decay = self._upstream(inflating, pressure)
         return (alpha if inflating else -alpha) * upstream * decay
 
@@ -159,7 +160,7 @@ class PressureRegulator:
         if alpha_required >= table[-1]:
             magnitude = self._duty[-1]
         else:
-            magnitude = _interpolate(alpha_required, table, self._duty)
+            magnitude = float(np.interp(alpha_required, table, self._duty))
         return magnitude if inflating else -magnitude
 
     # ------------------------------------------------------------------ eqs. (28), (31), (32)
@@ -194,12 +195,3 @@ class PressureRegulator:
         magnitude = min(1.0, max(magnitude, self.minimum_duty))  # eq. (31)
         return (magnitude, 0.0) if duty > 0.0 else (0.0, magnitude)
 
-
-def _interpolate(x: float, xs: list, ys: list) -> float:
-    """Piecewise-linear y(x) on increasing `xs`, clipped to the end values (plain floats)."""
-    if x <= xs[0]:
-        return ys[0]
-    if x >= xs[-1]:
-        return ys[-1]
-    i = bisect.bisect_right(xs, x) - 1
-    return ys[i] + (ys[i + 1] - ys[i]) * (x - xs[i]) / (xs[i + 1] - xs[i])

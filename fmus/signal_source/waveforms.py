@@ -180,12 +180,7 @@ class Waveform:
         times, values = self._times, self._values
         if s["interpolation"] == "hold":
             return values[max(0, bisect.bisect_right(times, t) - 1)]
-        if t <= times[0]:
-            return values[0]
-        if t >= times[-1]:
-            return values[-1]
-        i = bisect.bisect_right(times, t) - 1
-        return values[i] + (values[i + 1] - values[i]) * (t - times[i]) / (times[i + 1] - times[i])
+        return float(np.interp(t, times, values))  # clipped to the end values
 
 
 def read_csv_column(file: Path, time_column: str, column: str):
