@@ -7,7 +7,7 @@ import importlib
 import sys
 
 VERBS = ("build", "validate", "scenarios", "run", "report", "identify", "export-ssp", "crosscheck",
-         "rig-emulator")
+         "rig-emulator", "sweep")
 
 
 class CliError(Exception):

@@ -34,6 +34,11 @@ def _acquire_extraction(path: Path) -> str:
     return _EXTRACTED[key]
 
 
+def extraction_count() -> int:
+    """How many FMU files this process has unpacked (each once, see `_acquire_extraction`)."""
+    return len(_EXTRACTED)
+
+
 @atexit.register
 def _remove_extractions() -> None:
     for folder in _EXTRACTED.values():

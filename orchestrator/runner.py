@@ -342,6 +342,28 @@ def write_plots(system: System, result: RunResult) -> list[Path]:
     return figures
 
 
+#: the summary.json sections that hold metrics
+SUMMARY_METRICS_GROUPS = ("tracking", "pressure_tracking", "estimates", "saturation")
+#: numbers in those sections that repeat the scenario's settings rather than measure the run
+_SETTINGS_KEYS = {"settle_tolerance", "low", "high", "tolerance"}
+
+
+def scalar_metrics(summary: dict) -> dict:
+    """Every number a run measured, flat: ``"tracking.joint1.rmse_deg" -> 0.75`` (the
+    metrics sections in order; the settings they repeat and lists left out)."""
+    found = {}
+    for group in SUMMARY_METRICS_GROUPS:
+        for name, entry in summary.get(group, {}).items():
+            if not isinstance(entry, dict):
+                continue
+            for key, value in entry.items():
+                if isinstance(value, str) and value in ("inf", "-inf", "nan"):
+                    value = float(value)
+                if isinstance(value, (int, float)) and not isinstance(value, bool) and key not in _SETTINGS_KEYS:
+                    found[f"{group}.{name}.{key}"] = float(value)
+    return found
+
+
 def json_safe(value):
     """JSON has no inf/NaN: write them as strings."""
     if isinstance(value, float) and not math.isfinite(value):

@@ -165,6 +165,15 @@ class System:
         self.components[instance].parameters[parameter] = value
 
 
+def parse_value(text: str) -> Any:
+    """A parameter value given as text (``--set``, ``--grid``): TOML syntax (1, 0.5, true,
+    "text"), else the bare text."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
 def _require(table: Mapping, key: str, where: str, kind):
     if key not in table:
         raise ScenarioError(f"{where}: missing {key!r}")
@@ -353,4 +362,4 @@ def scenario_description(name: str) -> str:
 
 
 __all__ = ["Component", "EstimateMetrics", "SaturationMetrics", "ScenarioError", "System", "Tracked",
-           "load_scenario", "parse_system", "scenario_names", "scenario_path"]
+           "load_scenario", "parse_system", "parse_value", "scenario_names", "scenario_path"]

@@ -6,6 +6,7 @@ import tomllib
 from pathlib import Path
 
 from orchestrator.paths import fmu_dir
+from orchestrator.system import parse_value
 
 #: the scenario `pamcosim run` and `make run` use when none is named
 DEFAULT_SCENARIO = "pdff-spring-gear"
@@ -33,12 +34,29 @@ def add_parser(sub):
     p.set_defaults(handler=run)
 
 
-def parse_value(text: str):
-    """A --set value: TOML syntax (numbers, true/false, quoted strings), else the bare text."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
+def read_overrides(assignments, param_files) -> dict:
+    """``--params`` files then ``--set`` assignments, as ``{"INSTANCE.PARAM": value}`` in order."""
+    from orchestrator.cli import CliError
+
+    overrides = {}
+    for file in param_files:
+        if not file.is_file():
+            raise CliError(f"--params: file not found: {file}")
+        try:
+            tables = tomllib.loads(file.read_text())
+        except tomllib.TOMLDecodeError as error:
+            raise CliError(f"--params {file}: malformed TOML: {error}") from None
+        for instance, table in tables.items():
+            if not isinstance(table, dict):
+                raise CliError(f"--params {file}: {instance!r} must be a table [INSTANCE]")
+            for name, value in table.items():
+                overrides[f"{instance}.{name}"] = value
+    for assignment in assignments:
+        target, sep, text = assignment.partition("=")
+        if not sep or "." not in target:
+            raise CliError(f"--set {assignment!r}: expected INSTANCE.PARAM=VALUE")
+        overrides[target.strip()] = parse_value(text.strip())
+    return overrides
 
 
 def apply_overrides(system, assignments, param_files) -> None:
@@ -46,23 +64,8 @@ def apply_overrides(system, assignments, param_files) -> None:
     from orchestrator.system import ScenarioError
 
     try:
-        for file in param_files:
-            if not file.is_file():
-                raise CliError(f"--params: file not found: {file}")
-            try:
-                tables = tomllib.loads(file.read_text())
-            except tomllib.TOMLDecodeError as error:
-                raise CliError(f"--params {file}: malformed TOML: {error}") from None
-            for instance, table in tables.items():
-                if not isinstance(table, dict):
-                    raise CliError(f"--params {file}: {instance!r} must be a table [INSTANCE]")
-                for name, value in table.items():
-                    system.set_parameter(f"{instance}.{name}", value)
-        for assignment in assignments:
-            target, sep, text = assignment.partition("=")
-            if not sep or "." not in target:
-                raise CliError(f"--set {assignment!r}: expected INSTANCE.PARAM=VALUE")
-            system.set_parameter(target.strip(), parse_value(text.strip()))
+        for target, value in read_overrides(assignments, param_files).items():
+            system.set_parameter(target, value)
     except ScenarioError as error:
         raise CliError(str(error)) from None
 
@@ -86,24 +89,19 @@ class ProgressBar:
             self.stream.flush()
 
 
-#: the summary.json sections of metrics, printed after a run
-SUMMARY_METRICS_GROUPS = ("tracking", "pressure_tracking", "estimates", "saturation")
-#: numbers in those sections that repeat the scenario's settings rather than measure the run
-_SETTINGS_KEYS = {"settle_tolerance", "low", "high", "tolerance"}
-
-
 def print_summary(summary: dict, out_dir: Path) -> None:
+    from orchestrator.runner import scalar_metrics
+
     print(f"scenario: {summary['scenario']}  status: {summary['status']}")
     print(f"simulated {summary['end_time_s']:.3f} s in {summary['wall_time_s']:.3f} s wall "
           f"(real-time factor {summary['real_time_factor']:.1f})" if isinstance(summary['real_time_factor'], float)
           else f"simulated {summary['end_time_s']:.3f} s")
-    for group in SUMMARY_METRICS_GROUPS:
-        for name, entry in summary.get(group, {}).items():
-            if name == "note":
-                continue
-            numbers = ", ".join(f"{k} = {v:.4g}" for k, v in entry.items()
-                                if isinstance(v, float) and k not in _SETTINGS_KEYS)
-            print(f"  {group}.{name}: {numbers}")
+    lines: dict = {}
+    for column, value in scalar_metrics(summary).items():
+        entry, _, key = column.rpartition(".")
+        lines.setdefault(entry, []).append(f"{key} = {value:.4g}")
+    for entry, numbers in lines.items():
+        print(f"  {entry}: {', '.join(numbers)}")
     print(f"results: {out_dir / 'results.csv'}, {out_dir / 'summary.json'}")
 
 

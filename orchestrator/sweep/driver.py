@@ -1,0 +1,370 @@
+"""Run a sweep on Dask distributed and aggregate it.
+
+`run_sweep` expands the spec into runs, skips those already recorded in the output
+folder, sends the rest to a Dask cluster (a `LocalCluster` of worker processes, or the
+scheduler the user names), writes each run's files as it finishes, and aggregates
+``sweep.csv``, ``sweep.json`` and the sweep figures. Output folder::
+
+    DIR/sweep.csv            one row per run: parameters, status, scalar metrics, wall time
+    DIR/sweep.json           the spec, totals, failures
+    DIR/sweep_*.png          metric vs parameter, heat maps, histograms
+    DIR/runs/KEY/            one ordinary run folder (results.csv, summary.json) per run,
+                 record.json its outcome; KEY is the first 16 hex digits of the run key
+
+A run's key is the SHA-256 of the scenario file, the fixed overrides, the run's
+parameters, the stop time and the project version (`orchestrator.sweep.spec.Run.key`).
+A folder whose ``record.json`` holds that key is a finished run: running the same
+command again skips it (failed runs too, unless ``retry_failed``). A record is written
+only once the run's files are in place, so an interrupted sweep keeps every run that
+finished and nothing half-written counts as done.
+"""
+from __future__ import annotations
+
+import copy
+import csv
+import hashlib
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, TextIO
+
+from orchestrator.runner import json_safe, scalar_metrics
+from orchestrator.sweep.spec import SweepSpec, SweepSpecError
+from orchestrator.sweep.worker import FmuFile, RunTask, execute_run
+from orchestrator.system import ScenarioError, System, load_scenario
+
+RECORD = "record.json"
+
+
+class SweepError(RuntimeError):
+    """The sweep cannot start (bad spec, missing FMU, unreachable scheduler)."""
+
+
+def project_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("pam-cosim")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+@dataclass
+class SweepResult:
+    out_dir: Path
+    rows: list              # one dict per run, in expansion order (the sweep.csv rows)
+    totals: dict
+    interrupted: bool
+    figures: list = field(default_factory=list)
+
+    @property
+    def failed(self) -> list:
+        return [row for row in self.rows if row["status"] == "failed"]
+
+
+def component_fmu_paths(system: System, fmu_dir: Path) -> dict:
+    """Component name -> the FMU file it uses (as `orchestrator.runner.make_fmu_slaves` finds it)."""
+    paths = {}
+    for name, component in system.components.items():
+        path = Path(component.fmu) if component.fmu.endswith(".fmu") else Path(fmu_dir) / f"{component.fmu}.fmu"
+        if not path.is_file():
+            raise SweepError(f"FMU not found: {path} (run `pamcosim build`)")
+        paths[name] = path
+    return paths
+
+
+def check_targets(system: System, fmu_paths: dict, targets: list) -> None:
+    """Every swept or fixed INSTANCE.PARAM must name a component and one of its FMU's
+    parameters (checked here once, not found out by every run)."""
+    from fmpy import read_model_description
+
+    parameters = {}
+    for target in targets:
+        instance, _, parameter = target.partition(".")
+        if instance not in system.components:
+            raise SweepError(f"{target}: unknown instance {instance!r} "
+                             f"(instances: {', '.join(sorted(system.components))})")
+        if instance not in parameters:
+            md = read_model_description(str(fmu_paths[instance]))
+            parameters[instance] = {v.name for v in md.modelVariables if v.causality in ("parameter", "input")}
+        if parameter not in parameters[instance]:
+            raise SweepError(f"{target}: {instance} ({system.components[instance].fmu}) has no parameter "
+                             f"{parameter!r} (parameters: {', '.join(sorted(parameters[instance]))})")
+
+
+def read_record(folder: Path, key: str) -> Optional[dict]:
+    """The record of a finished run in `folder`, or None (no record, another key, unreadable)."""
+    try:
+        record = json.loads((folder / RECORD).read_text())
+    except (OSError, ValueError):
+        return None
+    return record if record.get("key") == key else None
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    temporary = path.with_name(f".{path.name}.partial")
+    temporary.write_text(text)
+    os.replace(temporary, path)
+
+
+def store_outcome(folder: Path, run, outcome: dict) -> dict:
+    """Write a worker's outcome into the run folder; the record goes last."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, content in outcome["files"].items():
+        (folder / name).write_bytes(content)
+    summary = outcome["summary"] or {}
+    record = {
+        "key": outcome["key"],
+        "parameters": run.parameters,
+        "status": outcome["status"],
+        "error": outcome["error"],
+        "run_status": summary.get("status"),
+        "metrics": scalar_metrics(summary),
+        "real_time_factor": summary.get("real_time_factor"),
+        "wall_time_s": outcome["wall_time_s"],
+        "worker": outcome["worker"],
+        "files": sorted(outcome["files"]),
+    }
+    _write_atomically(folder / RECORD, json.dumps(json_safe(record), indent=2) + "\n")
+    return record
+
+
+class SweepProgress:
+    """Runs done / failed / remaining and an ETA on stderr: one line redrawn on a terminal,
+    else a line at every tenth of the runs (logs stay short)."""
+
+    def __init__(self, total: int, skipped: int, stream: TextIO = sys.stderr, width: int = 24):
+        self.total, self.skipped, self.stream, self.width = total, skipped, stream, width
+        self.done = self.failed = 0
+        self.started = time.perf_counter()
+        self.terminal = hasattr(stream, "isatty") and stream.isatty()
+        self._last_tenth = -1
+
+    def update(self) -> None:
+        finished = self.done + self.failed
+        remaining = self.total - finished
+        tenth = int(10 * finished / self.total) if self.total else 10
+        if not self.terminal and tenth == self._last_tenth:
+            return
+        self._last_tenth = tenth
+        fraction = finished / self.total if self.total else 1.0
+        filled = int(fraction * self.width)
+        elapsed = time.perf_counter() - self.started
+        eta = f"{elapsed / finished * remaining:5.0f} s" if finished else "    ? s"
+        skipped = f" ({self.skipped} done before)" if self.skipped else ""
+        line = (f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done} done, "
+                f"{self.failed} failed, {remaining} remaining, ETA {eta}{skipped}")
+        self.stream.write(f"\r{line}" if self.terminal else f"{line}\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.terminal:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def start_client(workers: Optional[int], scheduler: Optional[str], runs: int):
+    """A Dask client: on `scheduler` (``tcp://host:port``) if given, else on a new
+    `LocalCluster` of `workers` single-threaded worker processes (default: one per core,
+    at most one per run). Returns (client, cluster or None)."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as error:
+            raise SweepError(f"--scheduler {scheduler}: cannot connect ({error})") from None
+    count = workers or os.cpu_count() or 1
+    # worker processes inherit an ignored SIGINT: Ctrl-C reaches the client only, which
+    # then keeps what finished and shuts the cluster down (instead of every worker dying
+    # with a traceback in the middle of its run)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _in_main_thread() else None
+    try:
+        cluster = LocalCluster(n_workers=max(1, min(count, runs)), threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+    return Client(cluster), cluster
+
+
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional[System] = None,
+              workers: Optional[int] = None, scheduler: Optional[str] = None, retry_failed: bool = False,
+              run_plots: bool = False, plot: bool = True, progress: Optional[TextIO] = sys.stderr) -> SweepResult:
+    """Run every run of `spec` not already recorded in `out_dir`; aggregate all of them.
+
+    `system` is the scenario (default: ``load_scenario(spec.scenario)``); the spec's fixed
+    overrides are applied to it here. Raises `SweepError` (or `SweepSpecError`) before any
+    run starts if the spec, a parameter name or an FMU is wrong; a run that fails is
+    recorded and the sweep goes on. Ctrl-C stops the sweep, keeps what finished and
+    returns with ``interrupted`` set.
+    """
+    from dask.distributed import as_completed
+
+    started = time.perf_counter()
+    try:
+        system = copy.deepcopy(system) if system is not None else load_scenario(spec.scenario)
+        for target, value in spec.fixed.items():
+            system.set_parameter(target, value)
+    except ScenarioError as error:
+        raise SweepError(str(error)) from None
+    runs = spec.runs()
+    fmu_paths = component_fmu_paths(system, fmu_dir)
+    check_targets(system, fmu_paths, list(spec.fixed) + spec.targets())
+    scenario_text = system.path.read_text() if system.path else repr(system)
+    version = project_version()
+    keys = [run.key(scenario_text, spec.fixed, spec.stop_time, version) for run in runs]
+    out_dir = Path(out_dir)
+    runs_dir = out_dir / "runs"
+    records, pending = {}, []
+    for run, key in zip(runs, keys):
+        record = read_record(runs_dir / key[:16], key)
+        if record is not None and not (retry_failed and record["status"] != "completed"):
+            records[key] = dict(record, from_previous=True)
+        else:
+            pending.append((run, key))
+    interrupted, lost = False, {}
+    cluster_info = None
+    if pending:
+        runs_dir.mkdir(parents=True, exist_ok=True)
+        blobs = {}
+        for path in set(fmu_paths.values()):
+            content = path.read_bytes()
+            blobs[path] = FmuFile(path.name, hashlib.sha256(content).hexdigest(), content)
+        fmus = {name: blobs[path] for name, path in fmu_paths.items()}
+        bar = SweepProgress(len(pending), len(records), progress) if progress is not None else None
+        client, cluster = start_client(workers, scheduler, len(pending))
+        try:
+            info = client.scheduler_info()
+            cluster_info = {"scheduler": scheduler or "local",
+                            "workers": len(info.get("workers", {})),
+                            "threads_per_worker": sorted({w.get("nthreads") for w in info.get("workers", {}).values()})}
+            fmus_future = client.scatter([fmus], broadcast=True)[0]
+            by_future = {}
+            for run, key in pending:
+                task = RunTask(key, system, run.parameters, spec.stop_time, run_plots)
+                future = client.submit(execute_run, task, fmus_future, key=f"pamcosim-run-{key}", pure=False,
+                                       retries=0)
+                by_future[future] = (run, key)
+            if bar:
+                bar.update()
+            try:
+                for future in as_completed(list(by_future)):
+                    run, key = by_future[future]
+                    try:
+                        outcome = future.result()
+                    except Exception as error:  # the worker died or the task could not run
+                        lost[key] = f"{type(error).__name__}: {error}"
+                        if bar:
+                            bar.failed += 1
+                            bar.update()
+                        continue
+                    records[key] = dict(store_outcome(runs_dir / key[:16], run, outcome), from_previous=False)
+                    if bar:
+                        if outcome["status"] == "completed":
+                            bar.done += 1
+                        else:
+                            bar.failed += 1
+                        bar.update()
+            except KeyboardInterrupt:
+                interrupted = True
+                client.cancel(list(by_future))
+        finally:
+            if bar:
+                bar.close()
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    rows = aggregate_rows(runs, keys, records, lost, spec)
+    totals = {
+        "runs": len(runs),
+        "completed": sum(row["status"] == "completed" for row in rows),
+        "failed": sum(row["status"] == "failed" for row in rows),
+        "not_run": sum(row["status"] == "not run" for row in rows),
+        "from_previous": sum(bool(row["from_previous"]) for row in rows),
+        "executed_now": sum(row["status"] != "not run" and not row["from_previous"] for row in rows),
+        "wall_time_s": time.perf_counter() - started,
+    }
+    write_csv(out_dir / "sweep.csv", rows, spec)
+    sweep_json = {
+        "spec": spec.as_dict(),
+        "scenario_file": str(system.path) if system.path else None,
+        "version": version,
+        "cluster": cluster_info,
+        "interrupted": interrupted,
+        "totals": totals,
+        "failures": [{"run": row["run"], "key": row["key"], "parameters": row["parameters"],
+                      "status": row["status"], "error": row["error"]}
+                     for row in rows if row["status"] == "failed"],
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _write_atomically(out_dir / "sweep.json", json.dumps(json_safe(sweep_json), indent=2) + "\n")
+    result = SweepResult(out_dir, rows, totals, interrupted)
+    if plot:
+        from orchestrator.sweep.figures import sweep_figures
+
+        result.figures = sweep_figures(spec, rows, out_dir)
+    return result
+
+
+def aggregate_rows(runs, keys, records: dict, lost: dict, spec: SweepSpec) -> list:
+    """One row per run, in expansion order; runs without a record are "failed" (worker
+    lost, error given) or "not run" (interrupted)."""
+    rows = []
+    for run, key in zip(runs, keys):
+        record = records.get(key)
+        row = {"run": run.index, "key": key[:16], "parameters": run.parameters}
+        if record is not None:
+            row.update(status=record["status"], error=record["error"], metrics=record["metrics"],
+                       real_time_factor=record.get("real_time_factor"), wall_time_s=record["wall_time_s"],
+                       worker_pid=record["worker"]["pid"], from_previous=record["from_previous"])
+        else:
+            row.update(status="failed" if key in lost else "not run", error=lost.get(key), metrics={},
+                       real_time_factor=None, wall_time_s=None, worker_pid=None, from_previous=False)
+        rows.append(row)
+    return rows
+
+
+def metric_columns(rows: list) -> list:
+    columns: list = []
+    for row in rows:
+        columns.extend(c for c in row["metrics"] if c not in columns)
+    return columns
+
+
+def write_csv(path: Path, rows: list, spec: SweepSpec) -> None:
+    """``sweep.csv``: run, key, status, the swept parameters, every scalar metric, wall time,
+    error (first line), whether the run was done by an earlier invocation, its folder."""
+    targets = spec.targets()
+    metrics = metric_columns(rows)
+    header = (["run", "key", "status", *targets, *metrics, "real_time_factor", "wall_time_s", "worker_pid",
+               "from_previous", "run_dir", "error"])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.name}.partial")
+    with temporary.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        for row in rows:
+            error = (row["error"] or "").splitlines()
+            writer.writerow([row["run"], row["key"], row["status"],
+                             *(row["parameters"].get(t) for t in targets),
+                             *(row["metrics"].get(m, "") for m in metrics),
+                             row["real_time_factor"] if row["real_time_factor"] is not None else "",
+                             f"{row['wall_time_s']:.4f}" if row["wall_time_s"] is not None else "",
+                             row["worker_pid"] or "", row["from_previous"], f"runs/{row['key']}",
+                             error[0] if error else ""])
+    os.replace(temporary, path)
+
+
+__all__ = ["SweepError", "SweepResult", "SweepSpecError", "run_sweep"]

@@ -1,0 +1,140 @@
+"""Figures of a sweep, one PNG per plotted metric.
+
+- one grid axis: the metric against the parameter (failed runs marked at the bottom);
+- two grid axes: a heat map (failed runs hatched and labelled "failed");
+- random parameters: a histogram of the metric over the completed runs;
+- more than two grid axes and no random draws: no figure (sweep.csv has everything).
+
+Plotted metrics: the spec's ``plot_metrics`` if given, else every RMSE and saturated
+fraction; a logarithmic scale when a positive metric spans more than two decades.
+"""
+from __future__ import annotations
+
+import math
+import re
+import sys
+from pathlib import Path
+
+from orchestrator.plots import plt  # Agg backend set there
+
+import numpy as np  # noqa: E402
+from matplotlib.colors import LogNorm, Normalize  # noqa: E402
+
+
+def default_metrics(columns: list) -> list:
+    return [c for c in columns if ".rmse_" in c or c.endswith(".saturated_fraction")] or list(columns)
+
+
+def _file_name(metric: str) -> str:
+    return "sweep_" + re.sub(r"[^A-Za-z0-9_.-]+", "_", metric).replace(".", "_") + ".png"
+
+
+def _wide_positive(values: np.ndarray) -> bool:
+    finite = values[np.isfinite(values)]
+    return finite.size > 1 and finite.min() > 0 and finite.max() / finite.min() > 100
+
+
+def _numeric(values) -> bool:
+    return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+
+
+def _metric_values(rows: list, metric: str) -> np.ndarray:
+    return np.array([row["metrics"].get(metric, math.nan) if row["status"] == "completed" else math.nan
+                     for row in rows], dtype=float)
+
+
+def line_figure(path: Path, spec, rows: list, metric: str) -> Path:
+    axis = spec.grid[0]
+    values = _metric_values(rows, metric)
+    positions = list(axis.values) if _numeric(axis.values) else list(range(len(axis.values)))
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    ax.plot(positions, values, "o-", color="tab:blue", label=metric)
+    failed = [p for p, row in zip(positions, rows) if row["status"] == "failed"]
+    if failed:
+        low = np.nanmin(values) if np.isfinite(values).any() else 0.0
+        ax.plot(failed, [low] * len(failed), "x", color="tab:red", ms=10, mew=2, label="failed run")
+    if not _numeric(axis.values):
+        ax.set_xticks(positions, [str(v) for v in axis.values])
+    if _wide_positive(values):
+        ax.set_yscale("log")
+    ax.set_xlabel(axis.label)
+    ax.set_ylabel(metric)
+    ax.set_title(f"{spec.study or spec.scenario}: {metric}", fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def heat_map(path: Path, spec, rows: list, metric: str) -> Path:
+    first, second = spec.grid
+    shape = (len(first.values), len(second.values))
+    values = _metric_values(rows, metric).reshape(shape)
+    failed = np.array([row["status"] == "failed" for row in rows]).reshape(shape)
+    fig, ax = plt.subplots(figsize=(1.1 * shape[1] + 3, 0.6 * shape[0] + 2.5), constrained_layout=True)
+    finite = values[np.isfinite(values)]
+    norm = (LogNorm(finite.min(), finite.max()) if _wide_positive(values)
+            else Normalize(finite.min(), finite.max()) if finite.size else None)
+    image = ax.imshow(np.ma.masked_invalid(values), origin="lower", aspect="auto", cmap="viridis", norm=norm)
+    ax.set_facecolor("#dddddd")
+    for i in range(shape[0]):
+        for j in range(shape[1]):
+            if failed[i, j]:
+                ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="xx", color="tab:red"))
+                ax.text(j, i, "failed", ha="center", va="center", fontsize=7, color="tab:red")
+            elif math.isfinite(values[i, j]):
+                ax.text(j, i, f"{values[i, j]:.3g}", ha="center", va="center", fontsize=7,
+                        color="white" if norm and norm(values[i, j]) < 0.5 else "black")
+    ax.set_xticks(range(shape[1]), [f"{v:g}" if _numeric([v]) else str(v) for v in second.values])
+    ax.set_yticks(range(shape[0]), [f"{v:g}" if _numeric([v]) else str(v) for v in first.values])
+    ax.set_xlabel(second.label)
+    ax.set_ylabel(first.label)
+    ax.set_title(f"{spec.study or spec.scenario}: {metric}", fontsize=10)
+    fig.colorbar(image, ax=ax, label=metric)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def histogram(path: Path, spec, rows: list, metric: str) -> Path:
+    values = _metric_values(rows, metric)
+    finite = values[np.isfinite(values)]
+    failed = sum(row["status"] == "failed" for row in rows)
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    ax.hist(finite, bins=max(5, min(40, int(np.sqrt(finite.size)) * 2)), color="tab:blue", alpha=0.8)
+    if finite.size:
+        ax.axvline(np.median(finite), color="k", ls="--", lw=1, label=f"median {np.median(finite):.3g}")
+        ax.legend(fontsize=8)
+    ax.set_xlabel(metric)
+    ax.set_ylabel("runs")
+    ax.set_title(f"{spec.study or spec.scenario}: {metric} over {finite.size} completed runs"
+                 + (f" ({failed} failed)" if failed else ""), fontsize=10)
+    ax.grid(True, alpha=0.3)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def sweep_figures(spec, rows: list, out_dir: Path) -> list[Path]:
+    """Write the figures of a sweep into `out_dir`; returns their paths."""
+    from orchestrator.sweep.driver import metric_columns
+
+    columns = metric_columns(rows)
+    if spec.plot_metrics:
+        unknown = [m for m in spec.plot_metrics if m not in columns]
+        if unknown and columns:
+            print(f"warning: not plotted, no such metric in this sweep: {', '.join(unknown)} "
+                  f"(metrics: {', '.join(columns)})", file=sys.stderr)
+        metrics = [m for m in spec.plot_metrics if m in columns]
+    else:
+        metrics = default_metrics(columns)
+    if spec.random:
+        draw = histogram
+    elif len(spec.grid) == 1:
+        draw = line_figure
+    elif len(spec.grid) == 2:
+        draw = heat_map
+    else:
+        return []
+    return [draw(Path(out_dir) / _file_name(metric), spec, rows, metric) for metric in metrics if columns]
