@@ -41,7 +41,19 @@ def add_parser(sub):
                    help="a sweep.csv metric column to plot (repeatable; default: RMSEs and saturated fractions)")
     p.add_argument("--run-plots", action="store_true", help="also write every run's own figures")
     p.add_argument("--no-plots", action="store_true", help="skip the sweep figures")
+    p.add_argument("--list-studies", action="store_true", help="list the shipped studies, one line each")
     p.set_defaults(handler=run)
+
+
+def list_studies() -> int:
+    from orchestrator.sweep.spec import load_study, study_names
+
+    names = study_names()
+    width = max((len(n) for n in names), default=0)
+    for name in names:
+        spec = load_study(name)
+        print(f"{name:<{width}}  {len(spec.runs())} runs of {spec.scenario}: {spec.description}")
+    return 0
 
 
 def build_spec(args):
@@ -77,6 +89,8 @@ def run(args) -> int:
     from orchestrator.sweep.driver import SweepError, run_sweep
     from orchestrator.sweep.spec import SweepSpecError
 
+    if args.list_studies:
+        return list_studies()
     if args.workers is not None and args.workers < 1:
         raise CliError(f"--workers must be >= 1, got {args.workers}")
     try:

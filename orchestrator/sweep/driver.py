@@ -139,7 +139,7 @@ class SweepProgress:
     """Runs done / failed / remaining and an ETA on stderr: one line redrawn on a terminal,
     else a line at every tenth of the runs (logs stay short)."""
 
-    def __init__(self, total: int, skipped: int, stream: TextIO = sys.stderr, width: int = 24):
+    def __init__(self, total: int, skipped: int, stream: TextIO, width: int = 24):
         self.total, self.skipped, self.stream, self.width = total, skipped, stream, width
         self.done = self.failed = 0
         self.started = time.perf_counter()
@@ -177,7 +177,7 @@ def start_client(workers: Optional[int], scheduler: Optional[str], runs: int):
 
     if scheduler:
         try:
-            return Client(scheduler, timeout="10s"), None
+            return Client(scheduler, timeout="5s"), None
         except (OSError, TimeoutError) as error:
             raise SweepError(f"--scheduler {scheduler}: cannot connect ({error})") from None
     count = workers or os.cpu_count() or 1
@@ -198,9 +198,29 @@ def _in_main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
+def check_workers(client, scheduler: Optional[str], version: str) -> dict:
+    """The cluster as recorded in sweep.json; refuses workers running another pam-cosim
+    version (their runs would not match their keys) and warns about multi-threaded ones."""
+    try:
+        client.wait_for_workers(1, timeout=30)
+    except TimeoutError:
+        raise SweepError(f"--scheduler {scheduler}: no worker connected within 30 s "
+                         f"(start `dask worker {scheduler} --nthreads 1`)") from None
+    workers = client.scheduler_info().get("workers", {})
+    other = {address: found for address, found in client.run(project_version).items() if found != version}
+    if other:
+        raise SweepError(f"workers run another pam-cosim version than this client ({version}): "
+                         + ", ".join(f"{address} has {found}" for address, found in sorted(other.items())))
+    threads = sorted({w.get("nthreads") for w in workers.values()})
+    if any(n and n > 1 for n in threads):
+        print(f"warning: workers with {max(threads)} threads do their runs one at a time (FMUs share one "
+              "interpreter per process); start them with --nthreads 1 and one process per core", file=sys.stderr)
+    return {"scheduler": scheduler or "local", "workers": len(workers), "threads_per_worker": threads}
+
+
 def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional[System] = None,
               workers: Optional[int] = None, scheduler: Optional[str] = None, retry_failed: bool = False,
-              run_plots: bool = False, plot: bool = True, progress: Optional[TextIO] = sys.stderr) -> SweepResult:
+              run_plots: bool = False, plot: bool = True, progress: bool = True) -> SweepResult:
     """Run every run of `spec` not already recorded in `out_dir`; aggregate all of them.
 
     `system` is the scenario (default: ``load_scenario(spec.scenario)``); the spec's fixed
@@ -242,13 +262,10 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
             content = path.read_bytes()
             blobs[path] = FmuFile(path.name, hashlib.sha256(content).hexdigest(), content)
         fmus = {name: blobs[path] for name, path in fmu_paths.items()}
-        bar = SweepProgress(len(pending), len(records), progress) if progress is not None else None
+        bar = SweepProgress(len(pending), len(records), sys.stderr) if progress else None
         client, cluster = start_client(workers, scheduler, len(pending))
         try:
-            info = client.scheduler_info()
-            cluster_info = {"scheduler": scheduler or "local",
-                            "workers": len(info.get("workers", {})),
-                            "threads_per_worker": sorted({w.get("nthreads") for w in info.get("workers", {}).values()})}
+            cluster_info = check_workers(client, scheduler, version)
             fmus_future = client.scatter([fmus], broadcast=True)[0]
             by_future = {}
             for run, key in pending:

@@ -1,0 +1,225 @@
+"""`pamcosim sweep` on real Dask clusters: a local cluster of worker processes, and a
+`dask scheduler` + `dask worker` started as separate processes on the loopback address.
+
+Every run of a sweep must give exactly what an ordinary run with the same parameters
+gives (the runs are deterministic), failures are recorded without stopping the sweep, and
+an interrupted sweep resumes where it stopped.
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from orchestrator.runner import run_system, scalar_metrics
+from orchestrator.system import load_scenario
+
+SCENARIO = "pdff-spring-gear"
+DASK = Path(sys.executable).parent / "dask"
+PAMCOSIM = Path(sys.executable).parent / "pamcosim"
+
+
+def read_rows(out: Path) -> list[dict]:
+    with (out / "sweep.csv").open() as handle:
+        return list(csv.DictReader(handle))
+
+
+def direct_metrics(fmu_dir: Path, folder: Path, parameters: dict, stop_time: float) -> dict:
+    """The metrics of an ordinary in-process run with `parameters`."""
+    system = load_scenario(SCENARIO)
+    for target, value in parameters.items():
+        system.set_parameter(target, value)
+    return scalar_metrics(run_system(system, folder, fmu_dir, stop_time=stop_time, plot=False).summary)
+
+
+def test_local_cluster_of_two_workers_runs_and_aggregates_a_six_point_grid(env_fmus, tmp_path, monkeypatch,
+                                                                            run_cli):
+    cache = tmp_path / "worker-cache"
+    monkeypatch.setenv("PAMCOSIM_SWEEP_CACHE", str(cache))
+    out = tmp_path / "sweep"
+    code, stdout, stderr = run_cli("sweep", SCENARIO, "--out", str(out), "--workers", "2", "--stop-time", "3",
+                                   "--grid", "controller.joint1_kp=0.2,0.25,0.3",
+                                   "--grid", "controller.joint2_kp=0.1,0.15")
+    assert code == 0, stderr
+    assert "6 runs, 6 completed, 0 failed" in stdout
+    sweep = json.loads((out / "sweep.json").read_text())
+    assert sweep["cluster"]["workers"] == 2 and sweep["cluster"]["threads_per_worker"] == [1]
+    assert sweep["totals"]["completed"] == 6 and sweep["failures"] == []
+    rows = read_rows(out)
+    expected_points = [(a, b) for a in (0.2, 0.25, 0.3) for b in (0.1, 0.15)]
+    assert [(float(r["controller.joint1_kp"]), float(r["controller.joint2_kp"])) for r in rows] == expected_points
+    metric_names = [c for c in rows[0] if c.startswith("tracking.")]
+    assert "tracking.joint1.rmse_deg" in metric_names
+    for row, (kp1, kp2) in zip(rows, expected_points):
+        assert row["status"] == "completed"
+        folder = out / row["run_dir"]
+        summary = json.loads((folder / "summary.json").read_text())
+        assert summary["parameters"]["controller"]["joint1_kp"] == kp1
+        assert summary["parameters"]["controller"]["joint2_kp"] == kp2
+        assert (folder / "results.csv").stat().st_size > 0
+        # bit-identical to an ordinary run with the same parameters
+        direct = direct_metrics(env_fmus, tmp_path / f"direct-{row['run']}",
+                                {"controller.joint1_kp": kp1, "controller.joint2_kp": kp2}, 3.0)
+        assert {name: float(row[name]) for name in metric_names} == {name: direct[name] for name in metric_names}
+    # the gains matter: six different joint-1 errors
+    assert len({row["tracking.joint1.rmse_deg"] for row in rows}) == 6
+    # each worker process unpacked each FMU once, however many runs it did
+    records = [json.loads((out / r["run_dir"] / "record.json").read_text()) for r in rows]
+    for record in records:
+        assert record["worker"]["fmu_extractions"] <= 2  # PdFfPwmController and PamSpringGearArm
+    assert len({record["worker"]["pid"] for record in records}) <= 2
+    # the FMUs the workers ran are the client's files, cached by their SHA-256
+    for name in ("PdFfPwmController.fmu", "PamSpringGearArm.fmu"):
+        digest = hashlib.sha256((env_fmus / name).read_bytes()).hexdigest()
+        assert (cache / digest / name).read_bytes() == (env_fmus / name).read_bytes()
+    assert sorted(p.name for p in out.glob("sweep_*.png")) == [
+        "sweep_tracking_joint1_rmse_deg.png", "sweep_tracking_joint2_rmse_deg.png"]
+
+
+def test_a_failing_run_is_recorded_and_the_others_complete(env_fmus, tmp_path, run_cli):
+    out = tmp_path / "sweep"
+    code, stdout, _ = run_cli("sweep", SCENARIO, "--out", str(out), "--workers", "2", "--stop-time", "2.5",
+                              "--grid", "plant.supply_pressure=600000,-5,550000")
+    assert code == 1  # the sweep finished, with a failure
+    rows = read_rows(out)
+    assert [r["status"] for r in rows] == ["completed", "failed", "completed"]
+    assert "supply_pressure" in rows[1]["error"] and "-5" in rows[1]["error"]
+    assert rows[1]["tracking.joint1.rmse_deg"] == ""
+    assert float(rows[0]["tracking.joint1.rmse_deg"]) > 0 and float(rows[2]["tracking.joint1.rmse_deg"]) > 0
+    sweep = json.loads((out / "sweep.json").read_text())
+    assert sweep["totals"] == {**sweep["totals"], "runs": 3, "completed": 2, "failed": 1, "not_run": 0}
+    (failure,) = sweep["failures"]
+    assert failure["parameters"] == {"plant.supply_pressure": -5} and "supply_pressure" in failure["error"]
+    assert "failed run 1 {'plant.supply_pressure': -5}" in stdout
+    # a recorded failure is a finished run: the same command skips it unless told to retry
+    code, stdout, _ = run_cli("sweep", SCENARIO, "--out", str(out), "--workers", "1", "--stop-time", "2.5",
+                              "--grid", "plant.supply_pressure=600000,-5,550000", "--no-plots")
+    assert code == 1 and "(3 done before, 0 now)" in stdout
+    code, stdout, _ = run_cli("sweep", SCENARIO, "--out", str(out), "--workers", "1", "--stop-time", "2.5",
+                              "--grid", "plant.supply_pressure=600000,-5,550000", "--no-plots", "--retry-failed")
+    assert code == 1 and "(2 done before, 1 now)" in stdout
+
+
+def test_interrupted_sweep_keeps_finished_runs_and_a_rerun_skips_them(env_fmus, tmp_path):
+    out = tmp_path / "sweep"
+    argv = [str(PAMCOSIM), "sweep", SCENARIO, "--out", str(out), "--workers", "1", "--no-plots",
+            "--grid", "controller.joint1_kp=0.2,0.22,0.24,0.26,0.28,0.3,0.32,0.34"]
+    env = dict(os.environ, PAMCOSIM_FMU_DIR=str(env_fmus))
+    # Ctrl-C in a terminal: SIGINT to the whole process group
+    process = subprocess.Popen(argv, env=env, start_new_session=True, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while len(list(out.glob("runs/*/record.json"))) < 2 and time.monotonic() < deadline:
+        assert process.poll() is None, process.communicate()
+        time.sleep(0.02)
+    os.killpg(process.pid, signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    rows = read_rows(out)
+    finished = [r for r in rows if r["status"] == "completed"]
+    assert 2 <= len(finished) < 8
+    assert {r["status"] for r in rows} == {"completed", "not run"}
+    assert json.loads((out / "sweep.json").read_text())["interrupted"] is True
+    records = {r["key"]: (out / r["run_dir"] / "record.json").read_bytes() for r in finished}
+    assert len(records) == len(list(out.glob("runs/*/record.json")))  # nothing half-done counts as done
+
+    rerun = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"8 runs, 8 completed, 0 failed, 0 not run ({len(finished)} done before, {8 - len(finished)} now)" \
+        in rerun.stdout
+    rows = read_rows(out)
+    assert {r["key"] for r in rows if r["from_previous"] == "True"} == set(records)
+    for key, content in records.items():  # the earlier runs were not run again
+        assert (out / "runs" / key / "record.json").read_bytes() == content
+
+
+@pytest.fixture
+def dask_processes(tmp_path):
+    """A `dask scheduler` and one single-threaded `dask worker`, separate processes on
+    127.0.0.1; yields (address, worker cache folder)."""
+    scheduler_file = tmp_path / "scheduler.json"
+    cache = tmp_path / "remote-worker-cache"
+    env = dict(os.environ, PAMCOSIM_SWEEP_CACHE=str(cache))
+    env.pop("PAMCOSIM_FMU_DIR", None)
+    logs = (tmp_path / "scheduler.log").open("w"), (tmp_path / "worker.log").open("w")
+    scheduler = subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                  "--scheduler-file", str(scheduler_file)], env=env, stdout=logs[0],
+                                 stderr=subprocess.STDOUT, cwd=tmp_path)
+    worker = None
+    try:
+        deadline = time.monotonic() + 60
+        while not scheduler_file.is_file() and time.monotonic() < deadline:
+            assert scheduler.poll() is None, (tmp_path / "scheduler.log").read_text()
+            time.sleep(0.05)
+        address = json.loads(scheduler_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        worker = subprocess.Popen([str(DASK), "worker", address, "--nthreads", "1", "--nworkers", "1",
+                                   "--no-dashboard", "--local-directory", str(tmp_path / "dask-worker")],
+                                  env=env, stdout=logs[1], stderr=subprocess.STDOUT, cwd=tmp_path)
+        from dask.distributed import Client
+
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(1, timeout=60)
+        yield address, cache
+    finally:
+        for process in (worker, scheduler):
+            if process is not None:
+                process.terminate()
+                try:
+                    process.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+        for log in logs:
+            log.close()
+
+
+def test_sweep_through_a_separately_started_scheduler_and_worker(env_fmus, tmp_path, dask_processes, run_cli):
+    address, cache = dask_processes
+    out = tmp_path / "sweep"
+    code, stdout, stderr = run_cli("sweep", SCENARIO, "--out", str(out), "--scheduler", address,
+                                   "--stop-time", "2.5", "--random", "plant.link2_mass=uniform(0.19, 0.23)",
+                                   "--samples", "3", "--seed", "11")
+    assert code == 0, stderr
+    sweep = json.loads((out / "sweep.json").read_text())
+    assert sweep["cluster"] == {"scheduler": address, "workers": 1, "threads_per_worker": [1]}
+    rows = read_rows(out)
+    assert [r["status"] for r in rows] == ["completed"] * 3
+    import numpy as np
+
+    assert [float(r["plant.link2_mass"]) for r in rows] == np.random.default_rng(11).uniform(0.19, 0.23, 3).tolist()
+    pids = {json.loads((out / r["run_dir"] / "record.json").read_text())["worker"]["pid"] for r in rows}
+    assert len(pids) == 1 and os.getpid() not in pids  # all in the one remote worker process
+    # the worker got the FMUs from the client (it has no build folder of its own)
+    assert sorted(p.name for p in cache.glob("*/*.fmu")) == ["PamSpringGearArm.fmu", "PdFfPwmController.fmu"]
+    direct = direct_metrics(env_fmus, tmp_path / "direct", {"plant.link2_mass": float(rows[0]["plant.link2_mass"])},
+                            2.5)
+    assert float(rows[0]["tracking.joint1.rmse_deg"]) == direct["tracking.joint1.rmse_deg"]
+    assert (out / "sweep_tracking_joint1_rmse_deg.png").is_file()  # the random draws' histogram
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--grid", "controller.joint1_kq=1,2"], "has no parameter 'joint1_kq'"),
+    (["--grid", "controler.joint1_kp=1,2"], "unknown instance 'controler'"),
+    (["--grid", "controller.joint1_kp=1,2", "--workers", "0"], "--workers must be >= 1"),
+    (["--random", "plant.link2_mass=uniform(0.3, 0.2)"], "needs a < b"),
+    ([], "nothing to sweep"),
+])
+def test_bad_sweep_input_is_refused_before_any_run(env_fmus, tmp_path, run_cli, argv, message):
+    code, _, stderr = run_cli("sweep", SCENARIO, "--out", str(tmp_path / "s"), *argv)
+    assert code == 2 and message in stderr
+    assert not (tmp_path / "s" / "runs").exists()
+
+
+def test_unreachable_scheduler_is_named(env_fmus, tmp_path, run_cli):
+    code, _, stderr = run_cli("sweep", SCENARIO, "--out", str(tmp_path / "s"), "--grid", "controller.joint1_kp=1",
+                              "--scheduler", "tcp://127.0.0.1:9")
+    assert code == 2 and "--scheduler tcp://127.0.0.1:9: cannot connect" in stderr
