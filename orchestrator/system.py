@@ -331,18 +331,25 @@ def scenario_names() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
-def scenario_path(name_or_path: str) -> Path:
-    """Path of a scenario given by name (``link-prbs``) or by a .toml file path."""
+def named_toml(name_or_path: str, folder: Path, kind: str, error=None, hint: str = "") -> Path:
+    """A TOML file given by name (looked up in `folder`) or by a .toml path; `error` (default
+    `ScenarioError`) names the unknown `kind` and lists the known names."""
+    error = error or ScenarioError
     candidate = Path(name_or_path)
     if candidate.suffix == ".toml":
         if not candidate.is_file():
-            raise ScenarioError(f"scenario file not found: {candidate}")
+            raise error(f"{kind} file not found: {candidate}")
         return candidate
-    path = SCENARIO_DIR / f"{name_or_path}.toml"
+    path = folder / f"{name_or_path}.toml"
     if not path.is_file():
-        raise ScenarioError(f"unknown scenario {name_or_path!r} (known: {', '.join(scenario_names())}; "
-                            "see `pamcosim scenarios`)")
+        known = ", ".join(sorted(p.stem for p in folder.glob("*.toml")))
+        raise error(f"unknown {kind} {name_or_path!r} (known: {known}{hint})")
     return path
+
+
+def scenario_path(name_or_path: str) -> Path:
+    """Path of a scenario given by name (``link-prbs``) or by a .toml file path."""
+    return named_toml(name_or_path, SCENARIO_DIR, "scenario", hint="; see `pamcosim scenarios`")
 
 
 def load_scenario(name_or_path: str) -> System:
@@ -362,4 +369,4 @@ def scenario_description(name: str) -> str:
 
 
 __all__ = ["Component", "EstimateMetrics", "SaturationMetrics", "ScenarioError", "System", "Tracked",
-           "load_scenario", "parse_system", "parse_value", "scenario_names", "scenario_path"]
+           "load_scenario", "named_toml", "parse_system", "parse_value", "scenario_names", "scenario_path"]

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 import numpy as np
 
-from orchestrator.system import SCENARIO_DIR, parse_value
+from orchestrator.system import SCENARIO_DIR, named_toml, parse_value
 
 STUDY_DIR = SCENARIO_DIR / "studies"
 #: random draws per grid point when a spec has random parameters and names no count
@@ -258,15 +258,7 @@ def study_names() -> list[str]:
 
 
 def study_path(name_or_path: str) -> Path:
-    candidate = Path(name_or_path)
-    if candidate.suffix == ".toml":
-        if not candidate.is_file():
-            raise SweepSpecError(f"study file not found: {candidate}")
-        return candidate
-    path = STUDY_DIR / f"{name_or_path}.toml"
-    if not path.is_file():
-        raise SweepSpecError(f"unknown study {name_or_path!r} (known: {', '.join(study_names())})")
-    return path
+    return named_toml(name_or_path, STUDY_DIR, "study", SweepSpecError, "; see `pamcosim sweep --list-studies`")
 
 
 def load_study(name_or_path: str) -> SweepSpec:
