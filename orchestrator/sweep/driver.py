@@ -218,6 +218,46 @@ def check_workers(client, scheduler: Optional[str], version: str) -> dict:
     return {"scheduler": scheduler or "local", "workers": len(workers), "threads_per_worker": threads}
 
 
+def execute_runs(client, tasks: list, fmus: dict, runs_dir: Path, records: dict, lost: dict,
+                 bar: Optional[SweepProgress]) -> bool:
+    """Submit every (run, task), store each outcome as it arrives (into `records`; tasks
+    whose worker was lost into `lost`). Returns True if Ctrl-C stopped it."""
+    from dask.distributed import as_completed
+
+    by_future = {}
+    try:
+        fmus_future = client.scatter([fmus], broadcast=True)[0]
+        for run, task in tasks:
+            future = client.submit(execute_run, task, fmus_future, key=f"pamcosim-run-{task.key}", pure=False,
+                                   retries=0)
+            by_future[future] = (run, task.key)
+        if bar:
+            bar.update()
+        for future in as_completed(list(by_future)):
+            run, key = by_future.pop(future)
+            try:
+                outcome = future.result()
+            except Exception as error:  # the worker died or the task could not run
+                lost[key] = f"{type(error).__name__}: {error}"
+                if bar:
+                    bar.failed += 1
+                    bar.update()
+                continue
+            finally:
+                future.release()  # the worker may drop the run's files now
+            records[key] = dict(store_outcome(runs_dir / key[:16], run, outcome), from_previous=False)
+            if bar:
+                if outcome["status"] == "completed":
+                    bar.done += 1
+                else:
+                    bar.failed += 1
+                bar.update()
+    except KeyboardInterrupt:
+        client.cancel(list(by_future))  # the runs not finished
+        return True
+    return False
+
+
 def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional[System] = None,
               workers: Optional[int] = None, scheduler: Optional[str] = None, retry_failed: bool = False,
               run_plots: bool = False, plot: bool = True, progress: bool = True) -> SweepResult:
@@ -229,8 +269,6 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
     recorded and the sweep goes on. Ctrl-C stops the sweep, keeps what finished and
     returns with ``interrupted`` set.
     """
-    from dask.distributed import as_completed
-
     started = time.perf_counter()
     try:
         system = copy.deepcopy(system) if system is not None else load_scenario(spec.scenario)
@@ -266,36 +304,8 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
         client, cluster = start_client(workers, scheduler, len(pending))
         try:
             cluster_info = check_workers(client, scheduler, version)
-            fmus_future = client.scatter([fmus], broadcast=True)[0]
-            by_future = {}
-            for run, key in pending:
-                task = RunTask(key, system, run.parameters, spec.stop_time, run_plots)
-                future = client.submit(execute_run, task, fmus_future, key=f"pamcosim-run-{key}", pure=False,
-                                       retries=0)
-                by_future[future] = (run, key)
-            if bar:
-                bar.update()
-            try:
-                for future in as_completed(list(by_future)):
-                    run, key = by_future[future]
-                    try:
-                        outcome = future.result()
-                    except Exception as error:  # the worker died or the task could not run
-                        lost[key] = f"{type(error).__name__}: {error}"
-                        if bar:
-                            bar.failed += 1
-                            bar.update()
-                        continue
-                    records[key] = dict(store_outcome(runs_dir / key[:16], run, outcome), from_previous=False)
-                    if bar:
-                        if outcome["status"] == "completed":
-                            bar.done += 1
-                        else:
-                            bar.failed += 1
-                        bar.update()
-            except KeyboardInterrupt:
-                interrupted = True
-                client.cancel(list(by_future))
+            tasks = [(run, RunTask(key, system, run.parameters, spec.stop_time, run_plots)) for run, key in pending]
+            interrupted = execute_runs(client, tasks, fmus, runs_dir, records, lost, bar)
         finally:
             if bar:
                 bar.close()
