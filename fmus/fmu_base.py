@@ -57,6 +57,9 @@ UNITS: Dict[str, tuple] = {
     "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, []),
     "m3/(s.Pa)": ({"kg": -1, "m": 4, "s": 1}, []),      # ISO 6358 sonic conductance
     "N/bar": ({"m": 2, "factor": 1e-5}, []),            # seed 001 eq. (1) coefficients
+    # seed 001 outer-loop gains, in the paper's units: 1 bar/deg = 1e5 Pa / (pi/180 rad)
+    "bar/deg": ({"kg": 1, "m": -1, "s": -2, "rad": -1, "factor": 1e5 * 180.0 / math.pi}, []),
+    "bar.s/deg": ({"kg": 1, "m": -1, "s": -1, "rad": -1, "factor": 1e5 * 180.0 / math.pi}, []),
 }
 
 #: the display unit used for each SI unit unless a variable says otherwise

@@ -60,7 +60,14 @@ def test_model_description_declares_the_signals_in_si(controller_fmu):
         assert (variables[name].causality, variables[name].unit) == ("output", unit)
     assert (variables["parameter_set"].type, variables["parameter_set"].start) == ("String", "tuned")
     assert (variables["mode"].type, variables["mode"].start) == ("String", "cascade")
-    assert "[bar/deg]" in variables["joint1_kp"].description and "[bar.s/deg]" in variables["joint2_kd"].description
+    # the gains keep the paper's units, declared as FMI units with their factor to SI
+    md = read_model_description(str(controller_fmu))
+    units = {u.name: u for u in md.unitDefinitions}
+    assert (variables["joint1_kp"].unit, variables["joint2_kd"].unit) == ("bar/deg", "bar.s/deg")
+    kp_unit, kd_unit = units["bar/deg"].baseUnit, units["bar.s/deg"].baseUnit
+    assert (kp_unit.kg, kp_unit.m, kp_unit.s, kp_unit.rad) == (1, -1, -2, -1)  # Pa/rad
+    assert (kd_unit.kg, kd_unit.m, kd_unit.s, kd_unit.rad) == (1, -1, -1, -1)  # Pa s/rad
+    assert kp_unit.factor == pytest.approx(1e5 / math.radians(1.0), rel=1e-15) == kd_unit.factor
     assert variables["pam1_k_inner"].unit == "1/s" and variables["sample_time"].start == "0.005"
     assert variables["model_link2_inertia"].unit == "kg.m2"
 

@@ -8,9 +8,6 @@ from fmus.pd_ff_pwm import cascade
 from fmus.pd_ff_pwm.feedforward import MODEL_PARAMETERS
 from pythonfmu import DefaultExperiment
 
-#: units of the core's parameter tables that are not FMU units: declared unit, shown in the description
-_FMU_UNIT = {"bar/deg": "1", "bar.s/deg": "1"}
-
 _MEASUREMENTS = ("joint1_angle", "joint2_angle", "pam1_pressure", "pam2_pressure")
 _DEMANDS = {"inputs": ("joint1_angle_demand", "joint2_angle_demand"),
             "pressure": ("pam1_pressure_demand", "pam2_pressure_demand")}
@@ -37,11 +34,10 @@ class PdFfPwmController(PamFmuBase):
         super().__init__(**kwargs)
         self._explicit = set()
         for p in cascade.CONTROLLER_PARAMETERS:
-            unit = _FMU_UNIT.get(p.unit, p.unit)
-            text = p.description if unit == p.unit else f"{p.description} [{p.unit}]"
+            text = p.description
             if p.name in cascade.PARAMETER_SETS["tuned"]:
                 text += " (default: from parameter_set)"
-            self._parameter(self.add_real(p.name, "parameter", unit, text, start=p.default))
+            self._parameter(self.add_real(p.name, "parameter", p.unit, text, start=p.default))
         for name, (default, allowed, text) in cascade.TEXT_SETTINGS.items():
             self._parameter(self.add_string(name, "parameter", text, start=default))
         for name, (default, text) in cascade.SWITCH_SETTINGS.items():
@@ -49,8 +45,7 @@ class PdFfPwmController(PamFmuBase):
                 text += " (default: from parameter_set)"
             self._parameter(self.add_boolean(name, "parameter", text, start=default))
         for p in sgk.MECHANISM_PARAMETERS + MODEL_PARAMETERS:
-            unit = _FMU_UNIT.get(p.unit, p.unit)
-            self._parameter(self.add_real(cascade.MECHANISM_PREFIX + p.name, "parameter", unit,
+            self._parameter(self.add_real(cascade.MECHANISM_PREFIX + p.name, "parameter", p.unit,
                                           f"controller's arm model: {p.description}", start=p.default))
         for name, unit, text in (
             ("joint1_angle", "rad", "Measured joint-1 angle theta1 (absolute)"),
