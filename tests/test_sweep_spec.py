@@ -71,7 +71,8 @@ def test_run_key_depends_on_everything_that_decides_the_result():
     key = run.key("scenario text", {}, None, "0.1.0")
     assert key == run.key("scenario text", {}, None, "0.1.0")
     assert len({key, run.key("other text", {}, None, "0.1.0"), run.key("scenario text", {"c.x": 1}, None, "0.1.0"),
-                run.key("scenario text", {}, 2.0, "0.1.0"), run.key("scenario text", {}, None, "0.2.0")}) == 5
+                run.key("scenario text", {}, 2.0, "0.1.0"), run.key("scenario text", {}, None, "0.2.0"),
+                run.key("scenario text", {}, None, "0.1.0", {"plant": "another model"})}) == 6
     (other,) = SweepSpec("s", grid=[parse_grid_axis("c.kp=2")]).runs()
     assert other.key("scenario text", {}, None, "0.1.0") != key
 
@@ -110,3 +111,16 @@ def test_bad_study_file_names_the_key(tmp_path):
     bad.write_text('scenario = "pdff-spring-gear"\ngird = { "c.kp" = [1] }\n')
     with pytest.raises(SweepSpecError, match="unknown keys gird"):
         load_study(str(bad))
+
+
+def test_fmu_content_digest_ignores_build_stamps_but_not_content(tmp_path):
+    from fmus.catalog import CATALOG
+    from orchestrator.fmu_build import build_fmu
+    from orchestrator.sweep.driver import fmu_content_digest
+
+    source = next(entry for entry in CATALOG if entry.model_name == "SignalSource")
+    first, second = build_fmu(source, tmp_path / "a"), build_fmu(source, tmp_path / "b")
+    assert first.read_bytes() != second.read_bytes()  # another guid and build date
+    assert fmu_content_digest(first) == fmu_content_digest(second)
+    other = next(entry for entry in CATALOG if entry.model_name == "PamLinkModel")
+    assert fmu_content_digest(build_fmu(other, tmp_path / "c")) != fmu_content_digest(first)

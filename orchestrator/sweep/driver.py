@@ -12,7 +12,8 @@ scheduler the user names), writes each run's files as it finishes, and aggregate
                  record.json its outcome; KEY is the first 16 hex digits of the run key
 
 A run's key is the SHA-256 of the scenario file, the fixed overrides, the run's
-parameters, the stop time and the project version (`orchestrator.sweep.spec.Run.key`).
+parameters, the stop time, the project version and the content of the FMUs it uses
+(`orchestrator.sweep.spec.Run.key`, `fmu_content_digest`).
 A folder whose ``record.json`` holds that key is a finished run: running the same
 command again skips it (failed runs too, unless ``retry_failed``). A record is written
 only once the run's files are in place, so an interrupted sweep keeps every run that
@@ -26,10 +27,12 @@ import hashlib
 import json
 import logging
 import os
+import re
 import signal
 import sys
 import threading
 import time
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, TextIO
@@ -77,6 +80,24 @@ def component_fmu_paths(system: System, fmu_dir: Path) -> dict:
             raise SweepError(f"FMU not found: {path} (run `pamcosim build`)")
         paths[name] = path
     return paths
+
+
+_BUILD_STAMPS = re.compile(rb'\s(guid|generationDateAndTime)="[^"]*"')
+
+
+def fmu_content_digest(path: Path) -> str:
+    """SHA-256 of everything in an FMU that decides what it computes: every member's bytes,
+    with the two build stamps of modelDescription.xml (guid, generationDateAndTime) left
+    out, so rebuilding unchanged sources gives the same digest and any change another."""
+    digest = hashlib.sha256()
+    with zipfile.ZipFile(path) as archive:
+        for name in sorted(archive.namelist()):
+            content = archive.read(name)
+            if name == "modelDescription.xml":
+                content = _BUILD_STAMPS.sub(b"", content)
+            digest.update(f"{name}\0{len(content)}\0".encode())
+            digest.update(content)
+    return digest.hexdigest()
 
 
 def check_targets(system: System, fmu_paths: dict, targets: list) -> None:
@@ -280,8 +301,10 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
     fmu_paths = component_fmu_paths(system, fmu_dir)
     check_targets(system, fmu_paths, list(spec.fixed) + spec.targets())
     scenario_text = system.path.read_text() if system.path else repr(system)
+    # the FMUs' content is part of what a run depends on: a changed model is a new run
+    fmu_digests = {name: fmu_content_digest(path) for name, path in sorted(fmu_paths.items())}
     version = project_version()
-    keys = [run.key(scenario_text, spec.fixed, spec.stop_time, version) for run in runs]
+    keys = [run.key(scenario_text, spec.fixed, spec.stop_time, version, fmu_digests) for run in runs]
     out_dir = Path(out_dir)
     runs_dir = out_dir / "runs"
     records, pending = {}, []

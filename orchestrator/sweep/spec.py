@@ -167,11 +167,14 @@ class Run:
     index: int
     parameters: dict  # target -> value, in spec order
 
-    def key(self, scenario_text: str, fixed: dict, stop_time: float | None, version: str) -> str:
+    def key(self, scenario_text: str, fixed: dict, stop_time: float | None, version: str,
+            fmu_digests: dict | None = None) -> str:
         """SHA-256 of everything that decides the run's result: scenario file text, fixed
-        overrides, the run's parameters, stop time, project version."""
+        overrides, the run's parameters, stop time, project version, and the content
+        digests of the FMUs (component -> digest)."""
         content = json.dumps({"scenario": scenario_text, "fixed": fixed, "parameters": self.parameters,
-                              "stop_time": stop_time, "version": version}, sort_keys=True, default=repr)
+                              "stop_time": stop_time, "version": version, "fmus": fmu_digests or {}},
+                             sort_keys=True, default=repr)
         return hashlib.sha256(content.encode()).hexdigest()
 
 
