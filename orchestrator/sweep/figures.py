@@ -2,7 +2,8 @@
 
 - one grid axis: the metric against the parameter (failed runs marked at the bottom);
 - two grid axes: a heat map (failed runs hatched and labelled "failed");
-- random parameters: a histogram of the metric over the completed runs;
+- random parameters: a histogram of the metric over the completed runs (median, 5-95 %),
+  and the metric against each random parameter with its correlation coefficient;
 - more than two grid axes and no random draws: no figure (sweep.csv has everything).
 
 Plotted metrics: the spec's ``plot_metrics`` if given, else every RMSE and saturated
@@ -104,13 +105,43 @@ def histogram(path: Path, spec, rows: list, metric: str) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
     ax.hist(finite, bins=max(5, min(40, int(np.sqrt(finite.size)) * 2)), color="tab:blue", alpha=0.8)
     if finite.size:
-        ax.axvline(np.median(finite), color="k", ls="--", lw=1, label=f"median {np.median(finite):.3g}")
+        low, median, high = np.percentile(finite, [5, 50, 95])
+        ax.axvline(median, color="k", ls="--", lw=1, label=f"median {median:.3g}")
+        ax.axvspan(low, high, color="tab:orange", alpha=0.15, label=f"5-95 % {low:.3g} - {high:.3g}")
         ax.legend(fontsize=8)
     ax.set_xlabel(metric)
     ax.set_ylabel("runs")
     ax.set_title(f"{spec.study or spec.scenario}: {metric} over {finite.size} completed runs"
                  + (f" ({failed} failed)" if failed else ""), fontsize=10)
     ax.grid(True, alpha=0.3)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def scatter_figure(path: Path, spec, rows: list, metric: str) -> Path:
+    """The metric against each random parameter (one panel each, Pearson r in its title):
+    which uncertainty drives the spread."""
+    values = _metric_values(rows, metric)
+    count = len(spec.random)
+    columns = min(count, 4)
+    lines = math.ceil(count / columns)
+    fig, axes = plt.subplots(lines, columns, figsize=(3.2 * columns, 2.8 * lines), constrained_layout=True,
+                             squeeze=False)
+    for ax, parameter in zip(axes.flat, spec.random):
+        x = np.array([row["parameters"][parameter.target] for row in rows], dtype=float)
+        ok = np.isfinite(values)
+        ax.plot(x[ok], values[ok], ".", color="tab:blue")
+        r = np.corrcoef(x[ok], values[ok])[0, 1] if ok.sum() > 2 and np.ptp(values[ok]) > 0 else math.nan
+        ax.set_title(f"r = {r:.2f}", fontsize=9)
+        ax.set_xlabel(parameter.target, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, alpha=0.3)
+    for ax in axes.flat[count:]:
+        ax.set_visible(False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel(metric, fontsize=8)
+    fig.suptitle(f"{spec.study or spec.scenario}: {metric} against each random parameter", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -129,12 +160,16 @@ def sweep_figures(spec, rows: list, out_dir: Path) -> list[Path]:
         metrics = [m for m in spec.plot_metrics if m in columns]
     else:
         metrics = default_metrics(columns)
+    if not columns:
+        return []
     if spec.random:
-        draw = histogram
-    elif len(spec.grid) == 1:
+        figures = [histogram(Path(out_dir) / _file_name(metric), spec, rows, metric) for metric in metrics]
+        return figures + [scatter_figure(Path(out_dir) / _file_name(f"{metric}_vs_parameters"), spec, rows, metric)
+                          for metric in metrics]
+    if len(spec.grid) == 1:
         draw = line_figure
     elif len(spec.grid) == 2:
         draw = heat_map
     else:
         return []
-    return [draw(Path(out_dir) / _file_name(metric), spec, rows, metric) for metric in metrics if columns]
+    return [draw(Path(out_dir) / _file_name(metric), spec, rows, metric) for metric in metrics]
