@@ -223,3 +223,25 @@ def test_unreachable_scheduler_is_named(env_fmus, tmp_path, run_cli):
     code, _, stderr = run_cli("sweep", SCENARIO, "--out", str(tmp_path / "s"), "--grid", "controller.joint1_kp=1",
                               "--scheduler", "tcp://127.0.0.1:9")
     assert code == 2 and "--scheduler tcp://127.0.0.1:9: cannot connect" in stderr
+
+
+def test_progress_shows_done_failed_remaining_and_an_eta():
+    import io
+
+    from orchestrator.sweep.driver import SweepProgress
+
+    stream = io.StringIO()  # not a terminal: one line per tenth of the runs, not one per run
+    bar = SweepProgress(20, 3, stream)
+    bar.update()
+    for i in range(20):
+        if i % 5 == 4:
+            bar.failed += 1
+        else:
+            bar.done += 1
+        bar.update()
+    bar.close()
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 11
+    assert lines[0].startswith("[" + "." * 24 + "] 0 done, 0 failed, 20 remaining, ETA     ? s (3 done before)")
+    assert "] 8 done, 2 failed, 10 remaining, ETA" in lines[5]
+    assert lines[-1].startswith("[" + "#" * 24 + "] 16 done, 4 failed, 0 remaining, ETA     0 s")

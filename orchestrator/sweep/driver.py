@@ -228,7 +228,12 @@ def check_workers(client, scheduler: Optional[str], version: str) -> dict:
         raise SweepError(f"--scheduler {scheduler}: no worker connected within 30 s "
                          f"(start `dask worker {scheduler} --nthreads 1`)") from None
     workers = client.scheduler_info().get("workers", {})
-    other = {address: found for address, found in client.run(project_version).items() if found != version}
+    try:
+        found_versions = client.run(project_version)
+    except Exception as error:  # a worker without pam-cosim cannot even unpickle the call
+        raise SweepError(f"a worker cannot run pam-cosim ({type(error).__name__}: {error}); install the "
+                         "project on every worker machine") from None
+    other = {address: found for address, found in found_versions.items() if found != version}
     if other:
         raise SweepError(f"workers run another pam-cosim version than this client ({version}): "
                          + ", ".join(f"{address} has {found}" for address, found in sorted(other.items())))
@@ -324,7 +329,10 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
             blobs[path] = FmuFile(path.name, hashlib.sha256(content).hexdigest(), content)
         fmus = {name: blobs[path] for name, path in fmu_paths.items()}
         bar = SweepProgress(len(pending), len(records), sys.stderr) if progress else None
-        client, cluster = start_client(workers, scheduler, len(pending))
+        try:
+            client, cluster = start_client(workers, scheduler, len(pending))
+        except KeyboardInterrupt:
+            raise SweepError("interrupted while starting the cluster; no run was started") from None
         try:
             cluster_info = check_workers(client, scheduler, version)
             tasks = [(run, RunTask(key, system, run.parameters, spec.stop_time, run_plots)) for run, key in pending]
