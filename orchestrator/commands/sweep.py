@@ -12,7 +12,7 @@ def add_parser(sub):
         "sweep", help="run a scenario over a parameter grid / Monte Carlo draws (Dask, local or a cluster)",
         description="Expand --grid axes (cartesian) and --random draws into runs, execute each as an ordinary "
                     "scenario run on Dask workers, and aggregate sweep.csv, sweep.json and figures. Running the "
-                    "same command again skips runs already done. Values are in SI units, as for `run --set`.")
+                    "same command again skips runs already done. Values are in the unit each FMU parameter declares, as for `run --set` (SI for physical quantities).")
     p.add_argument("scenario", nargs="?", default=None,
                    help="scenario name or .toml file (optional with --study, which names its own)")
     p.add_argument("--study", default=None, metavar="NAME|FILE",

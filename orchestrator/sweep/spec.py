@@ -10,7 +10,8 @@ A sweep is one scenario run many times with different parameter values:
   order given, so the same seed and spec always give the same values. With a grid as
   well, every grid point runs with every draw.
 
-Values are in the FMU's SI units (those of ``--set``: Pa, rad, kg), not display units.
+Values are in the unit each FMU parameter declares (as for ``--set``): SI for physical
+quantities (Pa, rad, kg), the PD+FF gains in bar/deg; never display units.
 A study file (``orchestrator/scenarios/studies/NAME.toml``) holds the same in TOML::
 
     description = "one line"
