@@ -133,8 +133,12 @@ FIRST_MOMENT_1 = _INDEX["first_moment_1"]
 FIRST_MOMENT_2 = _INDEX["first_moment_2"]
 
 
-def _law_of_cosines(a: float, b: float, angle: float) -> float:
-    return math.sqrt(a * a + b * b - 2.0 * a * b * math.cos(angle))
+@register_jitable
+def _law_of_cosines(a, b, angle):
+    """Side opposite `angle` of the triangle with sides `a`, `b` [m], and its rate
+    d side / d angle = a b sin(angle) / side [m/rad] (the lever arm of a force along it)."""
+    side = math.sqrt(a * a + b * b - 2.0 * a * b * math.cos(angle))
+    return side, a * b * math.sin(angle) / side
 
 
 def mechanism_vector(values: Mapping[str, float] | None = None) -> np.ndarray:
@@ -189,12 +193,12 @@ def mechanism_vector(values: Mapping[str, float] | None = None) -> np.ndarray:
         "gear2_speed_ratio": n_g2,
         "pam2_gear_ratio": n2,
         "pam1_home_length": _law_of_cosines(v["pam1_pivot_distance"], v["pam1_crank_radius"],
-                                            v["pam1_crank_home_angle"]),
+                                            v["pam1_crank_home_angle"])[0],
         "pam2_home_length": _law_of_cosines(v["pam2_pivot_distance"], v["pam2_crank_radius"],
-                                            v["pam2_crank_home_angle"]),
+                                            v["pam2_crank_home_angle"])[0],
         "spring1_free_length": v["spring1_length_op"] - v["spring1_length_pq"],
         "spring2_free_length": _law_of_cosines(v["spring2_length_jl"], v["spring2_length_kl"],
-                                               v["spring2_home_angle"]),
+                                               v["spring2_home_angle"])[0],
         "m11_constant": m11_constant,
         "m12_constant": m12_constant,
         "m22": m22,
@@ -227,11 +231,8 @@ def joint1_transmission(theta1, p):
     tuple of float
         (ε1 [-], r1 [m], dε1/dθ1 [1/rad]); ε1 > 0 below home.
     """
-    crank = p[PAM1_CRANK_RADIUS]
-    pivot = p[PAM1_PIVOT_DISTANCE]
     psi = p[PAM1_CRANK_HOME_ANGLE] + p[PAM1_GEAR_RATIO] * (theta1 - p[JOINT1_HOME_ANGLE])
-    length = math.sqrt(pivot * pivot + crank * crank - 2.0 * pivot * crank * math.cos(psi))
-    lever = pivot * crank * math.sin(psi) / length
+    length, lever = _law_of_cosines(p[PAM1_PIVOT_DISTANCE], p[PAM1_CRANK_RADIUS], psi)
     rest = p[PAM_REST_LENGTH]
     return ((p[PAM1_HOME_LENGTH] - length) / rest, lever, -lever / rest * p[PAM1_GEAR_RATIO])
 
@@ -256,11 +257,8 @@ def joint2_transmission(theta2, p):
     tuple of float
         (ε2 [-], r2 [m], dε2/dθ2 [1/rad]); ε2 > 0 above home.
     """
-    crank = p[PAM2_CRANK_RADIUS]
-    pivot = p[PAM2_PIVOT_DISTANCE]
     psi = p[PAM2_CRANK_HOME_ANGLE] - p[PAM2_GEAR_RATIO] * (theta2 - p[JOINT2_HOME_ANGLE])
-    length = math.sqrt(pivot * pivot + crank * crank - 2.0 * pivot * crank * math.cos(psi))
-    lever = pivot * crank * math.sin(psi) / length
+    length, lever = _law_of_cosines(p[PAM2_PIVOT_DISTANCE], p[PAM2_CRANK_RADIUS], psi)
     rest = p[PAM_REST_LENGTH]
     return ((p[PAM2_HOME_LENGTH] - length) / rest, lever, lever / rest * p[PAM2_GEAR_RATIO])
 
@@ -278,11 +276,7 @@ def spring1(theta1, p):
     tuple of float
         (ls1 [m], Q1s [N m]).
     """
-    a = p[SPRING1_LENGTH_OP]
-    b = p[SPRING1_LENGTH_PQ]
-    delta = theta1 - p[JOINT1_HOME_ANGLE]
-    length = math.sqrt(a * a + b * b - 2.0 * a * b * math.cos(delta))
-    slope = a * b * math.sin(delta) / length
+    length, slope = _law_of_cosines(p[SPRING1_LENGTH_OP], p[SPRING1_LENGTH_PQ], theta1 - p[JOINT1_HOME_ANGLE])
     return length, -p[SPRING1_STIFFNESS] * (length - p[SPRING1_FREE_LENGTH]) * slope
 
 
@@ -298,11 +292,8 @@ def spring2(theta2, p):
     tuple of float
         (ls2 [m], Q2s [N m]).
     """
-    a = p[SPRING2_LENGTH_JL]
-    b = p[SPRING2_LENGTH_KL]
     phi = p[SPRING2_HOME_ANGLE] + theta2 - p[JOINT2_HOME_ANGLE]
-    length = math.sqrt(a * a + b * b - 2.0 * a * b * math.cos(phi))
-    lever = a * b * math.sin(phi) / length
+    length, lever = _law_of_cosines(p[SPRING2_LENGTH_JL], p[SPRING2_LENGTH_KL], phi)
     return length, -p[SPRING2_STIFFNESS] * (length - p[SPRING2_FREE_LENGTH]) * lever
 
 
