@@ -18,6 +18,7 @@ import numpy as np
 from orchestrator import metrics, plots
 from orchestrator.fmu_slave import FmuSlave
 from orchestrator.master import Master
+from orchestrator.paths import component_fmu_path
 from orchestrator.recorder import Recorder
 from orchestrator.slave import Signal, Slave, SlaveError
 from orchestrator.system import ScenarioError, System
@@ -106,7 +107,7 @@ def make_fmu_slaves(system: System, fmu_dir: Path, replace: Mapping[str, Slave])
         if name in replace:
             slaves[name] = replace[name]
             continue
-        path = Path(component.fmu) if component.fmu.endswith(".fmu") else Path(fmu_dir) / f"{component.fmu}.fmu"
+        path = component_fmu_path(component.fmu, fmu_dir)
         if not path.is_file():
             raise SlaveError(f"FMU not found: {path} (run `pamcosim build`)")
         slaves[name] = FmuSlave(name, path, component.step, needed_in[name], needed_out[name])

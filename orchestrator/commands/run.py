@@ -5,7 +5,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-from orchestrator.paths import fmu_dir
+from orchestrator.paths import component_fmu_path, fmu_dir
 from orchestrator.system import parse_value
 
 #: the scenario `pamcosim run` and `make run` use when none is named
@@ -115,7 +115,7 @@ def hil_plant(system, instance: str, port: str, fmus: Path, handshake_timeout: f
         raise CliError(f"--plant-instance {instance!r}: no such component "
                        f"(components: {', '.join(sorted(system.components))})")
     component = system.components[instance]
-    fmu = Path(component.fmu) if component.fmu.endswith(".fmu") else fmus / f"{component.fmu}.fmu"
+    fmu = component_fmu_path(component.fmu, fmus)
     if not fmu.is_file():
         raise CliError(f"FMU not found: {fmu} (run `pamcosim build`; the rig's schema is checked against it)")
     if component.parameters:

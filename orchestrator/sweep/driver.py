@@ -24,6 +24,7 @@ from __future__ import annotations
 import copy
 import csv
 import hashlib
+import io
 import json
 import logging
 import os
@@ -37,6 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, TextIO
 
+from orchestrator.paths import component_fmu_path, write_atomically
 from orchestrator.runner import json_safe, scalar_metrics
 from orchestrator.sweep.spec import SweepSpec, SweepSpecError
 from orchestrator.sweep.worker import FmuFile, RunTask, execute_run
@@ -75,7 +77,7 @@ def component_fmu_paths(system: System, fmu_dir: Path) -> dict:
     """Component name -> the FMU file it uses (as `orchestrator.runner.make_fmu_slaves` finds it)."""
     paths = {}
     for name, component in system.components.items():
-        path = Path(component.fmu) if component.fmu.endswith(".fmu") else Path(fmu_dir) / f"{component.fmu}.fmu"
+        path = component_fmu_path(component.fmu, fmu_dir)
         if not path.is_file():
             raise SweepError(f"FMU not found: {path} (run `pamcosim build`)")
         paths[name] = path
@@ -128,12 +130,6 @@ def read_record(folder: Path, key: str) -> Optional[dict]:
     return record if record.get("key") == key else None
 
 
-def _write_atomically(path: Path, text: str) -> None:
-    temporary = path.with_name(f".{path.name}.partial")
-    temporary.write_text(text)
-    os.replace(temporary, path)
-
-
 def store_outcome(folder: Path, run, outcome: dict) -> dict:
     """Write a worker's outcome into the run folder; the record goes last."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -152,7 +148,7 @@ def store_outcome(folder: Path, run, outcome: dict) -> dict:
         "worker": outcome["worker"],
         "files": sorted(outcome["files"]),
     }
-    _write_atomically(folder / RECORD, json.dumps(json_safe(record), indent=2) + "\n")
+    write_atomically(folder / RECORD, (json.dumps(json_safe(record), indent=2) + "\n").encode())
     return record
 
 
@@ -343,7 +339,7 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
             client.close()
             if cluster is not None:
                 cluster.close()
-    rows = aggregate_rows(runs, keys, records, lost, spec)
+    rows = aggregate_rows(runs, keys, records, lost)
     totals = {
         "runs": len(runs),
         "completed": sum(row["status"] == "completed" for row in rows),
@@ -367,7 +363,7 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     out_dir.mkdir(parents=True, exist_ok=True)
-    _write_atomically(out_dir / "sweep.json", json.dumps(json_safe(sweep_json), indent=2) + "\n")
+    write_atomically(out_dir / "sweep.json", (json.dumps(json_safe(sweep_json), indent=2) + "\n").encode())
     result = SweepResult(out_dir, rows, totals, interrupted)
     if plot:
         from orchestrator.sweep.figures import sweep_figures
@@ -376,7 +372,7 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
     return result
 
 
-def aggregate_rows(runs, keys, records: dict, lost: dict, spec: SweepSpec) -> list:
+def aggregate_rows(runs, keys, records: dict, lost: dict) -> list:
     """One row per run, in expansion order; runs without a record are "failed" (worker
     lost, error given) or "not run" (interrupted)."""
     rows = []
@@ -408,21 +404,19 @@ def write_csv(path: Path, rows: list, spec: SweepSpec) -> None:
     metrics = metric_columns(rows)
     header = (["run", "key", "status", *targets, *metrics, "real_time_factor", "wall_time_s", "worker_pid",
                "from_previous", "run_dir", "error"])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.partial")
-    with temporary.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(header)
-        for row in rows:
-            error = (row["error"] or "").splitlines()
-            writer.writerow([row["run"], row["key"], row["status"],
-                             *(row["parameters"].get(t) for t in targets),
-                             *(row["metrics"].get(m, "") for m in metrics),
-                             row["real_time_factor"] if row["real_time_factor"] is not None else "",
-                             f"{row['wall_time_s']:.4f}" if row["wall_time_s"] is not None else "",
-                             row["worker_pid"] or "", row["from_previous"], f"runs/{row['key']}",
-                             error[0] if error else ""])
-    os.replace(temporary, path)
+    text = io.StringIO(newline="")
+    writer = csv.writer(text)
+    writer.writerow(header)
+    for row in rows:
+        error = (row["error"] or "").splitlines()
+        writer.writerow([row["run"], row["key"], row["status"],
+                         *(row["parameters"].get(t) for t in targets),
+                         *(row["metrics"].get(m, "") for m in metrics),
+                         row["real_time_factor"] if row["real_time_factor"] is not None else "",
+                         f"{row['wall_time_s']:.4f}" if row["wall_time_s"] is not None else "",
+                         row["worker_pid"] or "", row["from_previous"], f"runs/{row['key']}",
+                         error[0] if error else ""])
+    write_atomically(path, text.getvalue().encode())
 
 
 __all__ = ["SweepError", "SweepResult", "SweepSpecError", "run_sweep"]

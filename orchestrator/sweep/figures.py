@@ -16,10 +16,10 @@ import re
 import sys
 from pathlib import Path
 
-from orchestrator.plots import plt  # Agg backend set there
+import numpy as np
+from matplotlib.colors import LogNorm, Normalize
 
-import numpy as np  # noqa: E402
-from matplotlib.colors import LogNorm, Normalize  # noqa: E402
+from orchestrator.plots import plt  # the Agg backend is set there
 
 
 def default_metrics(columns: list) -> list:

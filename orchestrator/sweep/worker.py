@@ -25,6 +25,8 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
+from orchestrator.paths import write_atomically
+
 #: one run at a time per process (see the module docstring)
 _RUN_LOCK = threading.Lock()
 
@@ -49,14 +51,9 @@ class FmuFile:
 
 def local_fmu(fmu: FmuFile) -> Path:
     """The worker-local path of `fmu`: written once (atomically) into the cache folder."""
-    folder = fmu_cache_folder() / fmu.sha256
-    path = folder / fmu.name
+    path = fmu_cache_folder() / fmu.sha256 / fmu.name
     if not path.is_file():
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, temporary = tempfile.mkstemp(dir=folder, prefix=".partial-")
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(fmu.content)
-        os.replace(temporary, path)
+        write_atomically(path, fmu.content)
     return path
 
 
@@ -101,7 +98,7 @@ def execute_run(task: RunTask, fmus: dict) -> dict:
                 error = summary["status"]
         except Exception as exception:  # a bad value, an FMU that refuses: recorded, not raised
             error = f"{type(exception).__name__}: {exception}"
-            if not isinstance(exception, (ValueError, RuntimeError)) or os.environ.get("PAMCOSIM_SWEEP_TRACEBACK"):
+            if not isinstance(exception, (ValueError, RuntimeError)):  # not a ScenarioError/SlaveError: a bug
                 error += "\n" + traceback.format_exc()
         finally:
             for path in sorted(folder.glob("*")):
