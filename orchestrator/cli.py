@@ -34,4 +34,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m orchestrator.cli` runs this file as __main__, a second copy of the module whose
+    # CliError is not the one the commands raise: hand over to the imported module
+    from orchestrator import cli
+
+    sys.exit(cli.main())

@@ -15,9 +15,10 @@ from __future__ import annotations
 import gc
 import os
 import time
+from contextlib import contextmanager
 from array import array
 from collections import deque
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -210,3 +211,43 @@ def use_realtime_scheduling(priority: int = 10) -> str:
     except (OSError, ValueError) as error:
         return f"SCHED_FIFO priority {priority} refused: {error}"
     return ""
+
+
+class RealTimeSchedulingRefused(OSError):
+    """SCHED_FIFO was asked for and the OS refused it (message says why)."""
+
+
+@contextmanager
+def realtime_scheduling(priority: int) -> Iterator[None]:
+    """Run the body under SCHED_FIFO `priority`, then restore the previous policy.
+
+    Only the paced loop should run with real-time priority: set-up (imports,
+    FMU instantiation, JIT compilation) and the analysis after it would
+    otherwise hold a core at a priority no ordinary process can preempt.
+
+    Parameters
+    ----------
+    priority : int
+        SCHED_FIFO priority, 1 (lowest) to 99; 0 leaves the policy alone.
+
+    Raises
+    ------
+    RealTimeSchedulingRefused
+        Before the body runs, if the OS refuses the policy (no privilege,
+        invalid priority, no SCHED_FIFO on this platform).
+    """
+    if not priority:
+        yield
+        return
+    if not 1 <= priority <= 99:
+        raise RealTimeSchedulingRefused(f"real-time priority must be 1-99, got {priority}")
+    if not hasattr(os, "sched_getscheduler"):
+        raise RealTimeSchedulingRefused("this platform has no SCHED_FIFO")
+    previous = (os.sched_getscheduler(0), os.sched_getparam(0))
+    refused = use_realtime_scheduling(priority)
+    if refused:
+        raise RealTimeSchedulingRefused(refused)
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, *previous)

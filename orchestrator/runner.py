@@ -116,16 +116,19 @@ def make_fmu_slaves(system: System, fmu_dir: Path, replace: Mapping[str, Slave])
 
 def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optional[float] = None,
                replace: Optional[Mapping[str, Slave]] = None, real_time: bool = False,
-               progress: Optional[Callable[[float, float], None]] = None, plot: bool = True) -> RunResult:
+               rt_priority: int = 0, progress: Optional[Callable[[float, float], None]] = None,
+               plot: bool = True) -> RunResult:
     """Set up every slave, run, and write ``results.csv``, ``summary.json`` and the plots.
 
     `replace` maps component names to slaves that take their place (a HIL rig); those get
     no parameters from the scenario (a rig has its own). `real_time` paces every macro step
     to the wall clock (`orchestrator.realtime.RealTimePacer`); it is implied by `replace`.
+    `rt_priority` (1-99, needs the privilege) runs the paced loop, and only the loop, under
+    SCHED_FIFO with that priority; a refusal raises `RealTimeSchedulingRefused` before it.
     Errors in the scenario or in slave set-up raise (`ScenarioError`, `SlaveError`) before
     anything runs; errors while running end the run with a status in the summary.
     """
-    from orchestrator.realtime import RealTimePacer
+    from orchestrator.realtime import RealTimePacer, realtime_scheduling
 
     replace = dict(replace or {})
     out_dir = Path(out_dir)
@@ -133,6 +136,8 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
     stop = system.stop_time if stop_time is None else float(stop_time)
     if not stop > 0:
         raise ScenarioError(f"stop time must be > 0 s, got {stop}")
+    if rt_priority and not (real_time or replace):
+        raise ScenarioError("a real-time priority needs a paced run (real time or a HIL rig)")
     slaves = make_fmu_slaves(system, fmu_dir, replace)
     pacer = None
     try:
@@ -143,7 +148,8 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
             pacer = master.pacer = RealTimePacer(master.macro_step)
         recorder = Recorder(out_dir / "results.csv", master.recorded_signals)
         try:
-            outcome = master.run(stop, recorder)
+            with realtime_scheduling(rt_priority):
+                outcome = master.run(stop, recorder)
         finally:
             recorder.close()
     finally:
@@ -176,7 +182,8 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
     summary.update(estimate_metrics(system, data[:, 0], signals, units))
     summary.update(saturation_metrics(system, data[:, 0], signals, units))
     if pacer is not None:
-        summary["real_time"] = pacer.summary()
+        summary["real_time"] = {**pacer.summary(), "scheduling": f"SCHED_FIFO {rt_priority}" if rt_priority
+                                else "default"}
     for slave in slaves.values():
         statistics = getattr(slave, "statistics", None)
         if callable(statistics):

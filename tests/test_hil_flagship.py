@@ -20,11 +20,11 @@ def plant_settings():
 
 
 @pytest.fixture
-def emulator():
+def emulator(rt_priority_args):
     """A spring-gear rig set up at the scenario's start (pre-positioned: held there until the
     first COMMAND, as its operator would charge and place it), on a pseudo-terminal."""
     args = [sys.executable, "-m", "orchestrator.cli", "rig-emulator", "--plant", "spring-gear", "--port", "pty",
-            "--watchdog-periods", "20", "--pre-positioned"]
+            "--watchdog-periods", "20", "--pre-positioned", *rt_priority_args]
     for setting in plant_settings():
         args += ["--set", setting]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -40,13 +40,14 @@ def run_cli(*argv, env):
                           text=True, timeout=120)
 
 
-def test_flagship_against_the_rig_emulator_tracks_like_the_simulation(fmu_dir, tmp_path, emulator):
+def test_flagship_against_the_rig_emulator_tracks_like_the_simulation(fmu_dir, tmp_path, emulator,
+                                                                      rt_priority_args):
     env = dict(os.environ, PAMCOSIM_FMU_DIR=str(fmu_dir))
     simulated = run_cli("run", "pdff-spring-gear", "--stop-time", "5", "--out", str(tmp_path / "sim"),
                         "--no-plots", env=env)
     assert simulated.returncode == 0, simulated.stderr
     hil = run_cli("run", "pdff-spring-gear", "--plant-port", emulator, "--stop-time", "5",
-                  "--out", str(tmp_path / "hil"), "--no-plots", env=env)
+                  "--out", str(tmp_path / "hil"), "--no-plots", *rt_priority_args, env=env)
     assert hil.returncode == 0, hil.stderr
     sim = json.loads((tmp_path / "sim" / "summary.json").read_text())
     real = json.loads((tmp_path / "hil" / "summary.json").read_text())
@@ -59,15 +60,15 @@ def test_flagship_against_the_rig_emulator_tracks_like_the_simulation(fmu_dir, t
         assert difference <= 0.3, (joint, real["tracking"][joint], sim["tracking"][joint])
 
 
-def test_identification_experiment_runs_on_the_rig(fmu_dir, tmp_path):
+def test_identification_experiment_runs_on_the_rig(fmu_dir, tmp_path, rt_priority_args):
     """`pamcosim identify --plant-port`: the PRBS experiment through the HIL adapter."""
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "rig-emulator", "--plant", "link",
-                             "--watchdog-periods", "20"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--watchdog-periods", "20", *rt_priority_args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         port = proc.stdout.readline().strip()
         env = dict(os.environ, PAMCOSIM_FMU_DIR=str(fmu_dir))
         done = run_cli("identify", "--plant", "link", "--joint", "1", "--duration", "4", "--methods", "ls_arx",
-                       "oe_arx", "--plant-port", port, "--out", str(tmp_path), env=env)
+                       "oe_arx", "--plant-port", port, "--out", str(tmp_path), *rt_priority_args, env=env)
     finally:
         proc.terminate()
         proc.wait(timeout=10)

@@ -95,11 +95,11 @@ class Emulator:
 
 
 @pytest.fixture
-def start_emulator():
+def start_emulator(rt_priority_args):
     started = []
 
     def start(*options: str, plant: str = STAND_IN) -> Emulator:
-        emulator = Emulator(*options, plant=plant)
+        emulator = Emulator(*options, *rt_priority_args, plant=plant)
         started.append(emulator)
         return emulator
 

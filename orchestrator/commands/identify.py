@@ -18,6 +18,7 @@ STRPP_TOML = "strpp_initial.toml"
 
 
 def add_parser(sub):
+    from orchestrator.commands.run import add_rt_priority_option
     from orchestrator.identification.compare import DEFAULT_METHODS, METHODS
     from orchestrator.identification.experiment import PLANTS
 
@@ -47,6 +48,7 @@ def add_parser(sub):
     p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")
     p.add_argument("--plant-port", default=None, metavar="PORT",
                    help="run the experiment on a HIL rig at PORT instead of the plant FMU (real time)")
+    add_rt_priority_option(p)
     p.set_defaults(handler=run)
 
 
@@ -85,12 +87,13 @@ def format_table(result) -> str:
 
 def run(args) -> int:
     from orchestrator.cli import CliError
-    from orchestrator.commands.run import ProgressBar, apply_overrides
+    from orchestrator.commands.run import ProgressBar, apply_overrides, check_rt_priority, hil_plant
     from orchestrator.identification.compare import IdentificationSettings, identify
     from orchestrator.identification.data import RawRecord
     from orchestrator.identification.experiment import EXCITATION, experiment_system, run_experiment
     from orchestrator.identification.genetic import GaSettings
     from orchestrator.identification.report import write_report, write_strpp_parameters
+    from orchestrator.realtime import RealTimeSchedulingRefused
     from orchestrator.slave import SlaveError
     from orchestrator.system import ScenarioError
 
@@ -120,16 +123,16 @@ def run(args) -> int:
         except ValueError as error:
             raise CliError(str(error)) from None
         apply_overrides(system, args.assignments, args.params)
+        check_rt_priority(args.rt_priority, paced=bool(args.plant_port))
         out_dir = args.out or Path("runs") / system.name
         bar = ProgressBar()
         try:
             rig = None
             if args.plant_port:
-                from orchestrator.commands.run import hil_plant
-
                 rig = hil_plant(system, "plant", args.plant_port, args.fmu_dir or fmu_dir(), 5.0)
-            record = run_experiment(system, out_dir, args.fmu_dir or fmu_dir(), progress=bar, rig=rig)
-        except (ScenarioError, SlaveError, RuntimeError) as error:
+            record = run_experiment(system, out_dir, args.fmu_dir or fmu_dir(), progress=bar, rig=rig,
+                                    rt_priority=args.rt_priority)
+        except (ScenarioError, SlaveError, RuntimeError, RealTimeSchedulingRefused) as error:
             raise CliError(str(error)) from None
         finally:
             bar.close()

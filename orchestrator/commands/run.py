@@ -31,7 +31,29 @@ def add_parser(sub):
                    help="the component the rig replaces (default: plant)")
     p.add_argument("--handshake-timeout", type=float, default=5.0,
                    help="seconds to wait for the rig's HELLO after opening the port (boards that reset on open)")
+    add_rt_priority_option(p)
     p.set_defaults(handler=run)
+
+
+def add_rt_priority_option(p) -> None:
+    p.add_argument("--rt-priority", type=int, default=0, metavar="P",
+                   help="run the paced loop under SCHED_FIFO priority P (1-99; needs root or CAP_SYS_NICE)")
+
+
+def check_rt_priority(priority: int, paced: bool) -> None:
+    """Refuse --rt-priority without a paced run, or when the OS would refuse it (before any rig is touched)."""
+    from orchestrator.cli import CliError
+    from orchestrator.realtime import RealTimeSchedulingRefused, realtime_scheduling
+
+    if not priority:
+        return
+    if not paced:
+        raise CliError("--rt-priority needs a paced run: give --real-time or --plant-port")
+    try:
+        with realtime_scheduling(priority):
+            pass
+    except RealTimeSchedulingRefused as error:
+        raise CliError(f"--rt-priority {priority}: {error}") from None
 
 
 def read_overrides(assignments, param_files) -> dict:
@@ -127,6 +149,7 @@ def hil_plant(system, instance: str, port: str, fmus: Path, handshake_timeout: f
 
 def run(args) -> int:
     from orchestrator.cli import CliError
+    from orchestrator.realtime import RealTimeSchedulingRefused
     from orchestrator.runner import run_system
     from orchestrator.slave import SlaveError
     from orchestrator.system import ScenarioError, load_scenario
@@ -140,6 +163,7 @@ def run(args) -> int:
     apply_overrides(system, args.assignments, args.params)
     if args.stop_time is not None and not args.stop_time > 0:
         raise CliError(f"--stop-time must be > 0 s, got {args.stop_time}")
+    check_rt_priority(args.rt_priority, paced=args.real_time or bool(args.plant_port))
     out_dir = args.out or Path("runs") / system.name
     fmus = args.fmu_dir or fmu_dir()
     replace = {}
@@ -149,8 +173,9 @@ def run(args) -> int:
             replace[args.plant_instance] = hil_plant(system, args.plant_instance, args.plant_port, fmus,
                                                      args.handshake_timeout)
         result = run_system(system, out_dir, fmus, stop_time=args.stop_time, replace=replace,
-                            real_time=args.real_time, progress=bar, plot=not args.no_plots)
-    except (ScenarioError, SlaveError) as error:
+                            real_time=args.real_time, rt_priority=args.rt_priority, progress=bar,
+                            plot=not args.no_plots)
+    except (ScenarioError, SlaveError, RealTimeSchedulingRefused) as error:
         raise CliError(str(error)) from None
     finally:
         bar.close()

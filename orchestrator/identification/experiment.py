@@ -128,14 +128,17 @@ def experiment_system(plant: str, joint: int, prbs: Prbs = Prbs(), duration: flo
 
 
 def run_experiment(system: System, out_dir: Path, fmu_dir: Path,
-                   progress: Optional[Callable[[float, float], None]] = None, rig=None) -> RawRecord:
+                   progress: Optional[Callable[[float, float], None]] = None, rig=None,
+                   rt_priority: int = 0) -> RawRecord:
     """Run `system` (from `experiment_system`) through the master; return the raw record.
 
     `rig`, a `Slave` (the HIL adapter), takes the plant FMU's place: the experiment then
-    runs on the real rig, in real time. The run's own ``results.csv``, ``summary.json``
+    runs on the real rig, in real time (under SCHED_FIFO `rt_priority` if given, see
+    `orchestrator.runner.run_system`). The run's own ``results.csv``, ``summary.json``
     and plot go to `out_dir`. Raises RuntimeError if the run did not complete.
     """
-    result = run_system(system, out_dir, fmu_dir, progress=progress, replace={"plant": rig} if rig else None)
+    result = run_system(system, out_dir, fmu_dir, progress=progress, replace={"plant": rig} if rig else None,
+                        rt_priority=rt_priority)
     if not result.completed:
         raise RuntimeError(f"identification experiment {system.name}: {result.summary['status']}")
     (angle_ref,) = [f"plant.{name}" for name in system.components["plant"].record]

@@ -1,0 +1,84 @@
+"""`--rt-priority`: SCHED_FIFO for the paced loop only, refused with a clear error otherwise."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from orchestrator.realtime import RealTimeSchedulingRefused, realtime_scheduling
+from orchestrator.runner import make_fmu_slaves, run_system
+from orchestrator.system import load_scenario
+
+
+def fifo_permitted(rt_priority_args) -> None:
+    if not rt_priority_args:
+        pytest.skip("this machine does not let a process use SCHED_FIFO")
+
+
+class PolicyProbe:
+    """A slave that records the scheduling policy of every do_step call, else its wrapped slave
+    (set up with the scenario's `parameters`: a replacing slave gets none from the runner)."""
+
+    def __init__(self, slave, parameters) -> None:
+        self.slave = slave
+        self.parameters = parameters
+        self.policies: set[int] = set()
+
+    def __getattr__(self, name):
+        return getattr(self.slave, name)
+
+    def setup(self, start_time: float, _parameters) -> None:
+        self.slave.setup(start_time, self.parameters)
+
+    def do_step(self, current_time: float, step_size: float) -> None:
+        self.policies.add(os.sched_getscheduler(0))
+        self.slave.do_step(current_time, step_size)
+
+
+def test_the_policy_holds_inside_the_body_and_is_restored_after_it(rt_priority_args):
+    fifo_permitted(rt_priority_args)
+    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    with realtime_scheduling(7):
+        assert os.sched_getscheduler(0) == os.SCHED_FIFO
+        assert os.sched_getparam(0).sched_priority == 7
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+    with pytest.raises(ZeroDivisionError), realtime_scheduling(7):
+        1 / 0  # an error in the body restores the policy too
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+
+
+@pytest.mark.parametrize("priority", [-1, 100])
+def test_a_priority_outside_1_to_99_is_refused_before_the_body(priority):
+    with pytest.raises(RealTimeSchedulingRefused, match=f"must be 1-99, got {priority}"):
+        with realtime_scheduling(priority):
+            pytest.fail("the body ran")
+
+
+def test_run_system_runs_the_paced_loop_and_only_it_under_fifo(fmu_dir, tmp_path, rt_priority_args):
+    fifo_permitted(rt_priority_args)
+    system = load_scenario("link-prbs")
+    probe = PolicyProbe(make_fmu_slaves(system, fmu_dir, {})["plant"], system.components["plant"].parameters)
+    result = run_system(system, tmp_path, fmu_dir, stop_time=0.2, replace={"plant": probe}, rt_priority=3,
+                        plot=False)
+    assert result.completed
+    assert probe.policies == {os.SCHED_FIFO}
+    assert os.sched_getscheduler(0) != os.SCHED_FIFO  # the analysis after the loop runs normally
+    assert result.summary["real_time"]["scheduling"] == "SCHED_FIFO 3"
+    assert result.summary["real_time"]["periods"] == 20
+
+
+def test_cli_refuses_a_priority_without_a_paced_run(env_fmus, tmp_path, run_cli):
+    code, _, err = run_cli("run", "link-prbs", "--rt-priority", "5", "--out", str(tmp_path))
+    assert code == 2 and err == "pamcosim: error: --rt-priority needs a paced run: give --real-time or --plant-port\n"
+    assert not tmp_path.exists() or not any(tmp_path.iterdir())
+
+
+def test_module_entry_point_reports_user_errors_in_one_line(env_fmus, tmp_path):
+    """``python -m orchestrator.cli`` must print errors like ``pamcosim`` does, not a traceback."""
+    done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", "link-prbs", "--real-time",
+                           "--rt-priority", "120", "--out", str(tmp_path)], capture_output=True, text=True)
+    assert done.returncode == 2
+    assert done.stderr == "pamcosim: error: --rt-priority 120: real-time priority must be 1-99, got 120\n"
