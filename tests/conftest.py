@@ -2,14 +2,13 @@
 `pamcosim` CLI run in-process against those FMUs."""
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from fmus.catalog import CATALOG, FmuSource
 from orchestrator.fmu_build import build_all
+from tests.realtime_support import PACED_PRIORITY
 
 TESTS = Path(__file__).resolve().parent
 TEST_FMUS = (FmuSource("PControllerTest", str(TESTS / "fmus" / "p_controller_test_fmu.py")),
@@ -45,20 +44,8 @@ def run_cli(capsys):
     return run
 
 
-#: SCHED_FIFO priority of the real-time processes of the HIL tests (below kernel threads' 50)
-RT_PRIORITY = 20
-
-
 @pytest.fixture(scope="session")
 def rt_priority_args() -> list[str]:
-    """``["--rt-priority", "20"]`` where this machine lets a process use SCHED_FIFO, else ``[]``.
-
-    The HIL tests run the rig emulator and the master as ordinary processes; on a shared
-    machine either can be descheduled for longer than the link's 2-period stall limit. A
-    real-time policy, which a HIL user is told to use too (docs/hil-protocol.md), keeps them
-    running on time without loosening the link's limits.
-    """
-    probe = subprocess.run(
-        [sys.executable, "-c", f"import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param({RT_PRIORITY}))"],
-        capture_output=True)
-    return ["--rt-priority", str(RT_PRIORITY)] if probe.returncode == 0 else []
+    """``["--rt-priority", "20"]`` where this machine lets a process use SCHED_FIFO, else ``[]``
+    (for the CLI processes of the HIL tests; see `tests.realtime_support`)."""
+    return ["--rt-priority", str(PACED_PRIORITY)] if PACED_PRIORITY else []

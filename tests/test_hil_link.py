@@ -24,9 +24,10 @@ from fmus.pam_plant.link_model import LinkModel, LinkModelParameters
 from orchestrator.hil.plant_adapters import LinkModelAdapter
 from orchestrator.hil.schema import Schema
 from orchestrator.hil.slave import HilLinkError, HilSlave
-from orchestrator.realtime import RealTimePacer
+from orchestrator.realtime import RealTimePacer, realtime_scheduling
 from orchestrator.slave import SlaveError
 from tests.hil_stand_in_plant import START_OUTPUT, TIME_CONSTANT_S, FirstOrderPlant
+from tests.realtime_support import PACED_PRIORITY
 
 REPO = Path(__file__).resolve().parents[1]
 STAND_IN = "tests.hil_stand_in_plant:FirstOrderPlant"
@@ -118,14 +119,16 @@ def connect(device: str, expected: Schema = FirstOrderPlant.schema, **options) -
 
 
 def run_paced(slave: HilSlave, steps: int, inputs=INPUTS) -> list[tuple[int, tuple[float, ...]]]:
-    """`steps` real-time periods; returns (rig_time_us, outputs) after each."""
+    """`steps` real-time periods (under SCHED_FIFO where permitted); returns (rig_time_us,
+    outputs) after each."""
     pacer = RealTimePacer(slave.step_size)
     samples = []
-    for k in range(steps):
-        slave.set_inputs(inputs)
-        slave.do_step(k * slave.step_size, slave.step_size)
-        samples.append((slave.rig_time_us, tuple(slave.get_outputs())))
-        pacer.wait_next()
+    with realtime_scheduling(PACED_PRIORITY):
+        for k in range(steps):
+            slave.set_inputs(inputs)
+            slave.do_step(k * slave.step_size, slave.step_size)
+            samples.append((slave.rig_time_us, tuple(slave.get_outputs())))
+            pacer.wait_next()
     return samples
 
 
@@ -390,7 +393,9 @@ def test_antagonistic_rig_holds_the_null_point_at_closed_centre_and_lifts_joint_
 
 def test_spring_gear_rig_inflates_the_commanded_muscle_and_exhausts_the_other(start_emulator):
     pytest.importorskip("fmus.pam_plant.spring_gear_arm")
-    emulator = start_emulator("--watchdog-periods", "10", plant="spring-gear")
+    # pre-positioned: home at 0 bar g is no equilibrium (the arm settles by 0.2 deg in the
+    # safe state), so only a rig held there until the first COMMAND says exactly home
+    emulator = start_emulator("--watchdog-periods", "10", "--pre-positioned", plant="spring-gear")
     slave = connect(emulator.device, SPRING_GEAR_SCHEMA)
     assert slave.get_outputs()[4:] == (0.0, 0.0)  # home: both muscles at 0 bar g
     samples = run_paced(slave, 40, inputs=(0.5, 0.0, 0.0, 1.0))

@@ -1,0 +1,26 @@
+"""Real-time scheduling for the HIL tests.
+
+The HIL tests run the rig emulator and the master as ordinary processes; on a shared
+machine either can be descheduled for longer than the link's limits (the master's 2-period
+stall limit, the rig's watchdog). A real-time policy, which a HIL user is told to use too
+(README, docs/hil-protocol.md), keeps them on time without loosening those limits.
+"""
+from __future__ import annotations
+
+from orchestrator.realtime import RealTimeSchedulingRefused, realtime_scheduling
+
+#: SCHED_FIFO priority of the tests' real-time loops (below the kernel's threaded IRQs at 50)
+RT_PRIORITY = 20
+
+
+def fifo_permitted() -> bool:
+    """Whether this process may use SCHED_FIFO `RT_PRIORITY` (tried, then undone)."""
+    try:
+        with realtime_scheduling(RT_PRIORITY):
+            return True
+    except RealTimeSchedulingRefused:
+        return False
+
+
+#: the priority to give real-time loops here: `RT_PRIORITY`, or 0 where it is refused
+PACED_PRIORITY = RT_PRIORITY if fifo_permitted() else 0
