@@ -141,7 +141,9 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
     slaves = make_fmu_slaves(system, fmu_dir, replace)
     pacer = None
     try:
-        for name, slave in slaves.items():
+        # the rigs last: a rig's watchdog runs from its handshake, so nothing slow (FMU
+        # instantiation) may come between the handshake and the first COMMAND
+        for name, slave in sorted(slaves.items(), key=lambda item: item[0] in replace):
             slave.setup(0.0, {} if name in replace else system.components[name].parameters)
         master = Master(system, slaves, recorded_references(system), progress=progress)
         if real_time or replace:

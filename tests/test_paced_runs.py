@@ -1,4 +1,5 @@
-"""`--rt-priority`: SCHED_FIFO for the paced loop only, refused with a clear error otherwise."""
+"""Paced runs with a replacing slave (a HIL rig): the rig is set up last, right before the loop;
+`--rt-priority` gives SCHED_FIFO to the paced loop only, and is refused with a clear error."""
 from __future__ import annotations
 
 import json
@@ -8,6 +9,8 @@ import sys
 
 import pytest
 
+from orchestrator.fmu_slave import FmuSlave
+from orchestrator.identification.experiment import experiment_system
 from orchestrator.realtime import RealTimeSchedulingRefused, realtime_scheduling
 from orchestrator.runner import make_fmu_slaves, run_system
 from orchestrator.system import load_scenario
@@ -82,3 +85,17 @@ def test_module_entry_point_reports_user_errors_in_one_line(env_fmus, tmp_path):
                            "--rt-priority", "120", "--out", str(tmp_path)], capture_output=True, text=True)
     assert done.returncode == 2
     assert done.stderr == "pamcosim: error: --rt-priority 120: real-time priority must be 1-99, got 120\n"
+
+
+def test_a_replacing_slave_is_set_up_after_every_fmu(fmu_dir, tmp_path, monkeypatch):
+    """A rig's watchdog runs from its handshake (`setup`): FMU instantiation must come before it."""
+    setups = []
+    fmu_setup = FmuSlave.setup
+    monkeypatch.setattr(FmuSlave, "setup", lambda self, *args: (setups.append(self.name), fmu_setup(self, *args)))
+    system = experiment_system("link", 1, duration=0.05)  # `pamcosim identify --plant-port`
+    assert list(system.components)[0] == "plant"  # first in the system, last to be set up
+    slaves = make_fmu_slaves(system, fmu_dir, {})
+    probe = PolicyProbe(slaves["plant"], system.components["plant"].parameters)
+    result = run_system(system, tmp_path, fmu_dir, stop_time=0.05, replace={"plant": probe}, plot=False)
+    assert result.completed
+    assert setups == ["valve_command", "plant"]
