@@ -237,3 +237,16 @@ def test_paper_gains_do_not_transfer_to_the_table_c1_plant(fmu_dir, tmp_path):
     tracking = result.summary["tracking"]
     assert tracking["joint1"]["rmse_deg"] > 5.0 and tracking["joint2"]["rmse_deg"] > 10.0
     assert np.mean(result.signals["controller.pam1_pressure_reference"] == 6e5) > 0.2
+
+
+def test_prototype_sensors_cost_the_cascade_little(fmu_dir, tmp_path):
+    """pdff-spring-gear-sensors against pdff-spring-gear: models.md D.3 case F (sensors) against
+    G (none) differ by 0.002 / 0.018 deg; the noise (0.03 deg) and the 12-bit steps (0.088 deg)
+    are small against the tracking error."""
+    clean = run_system(load_scenario("pdff-spring-gear"), tmp_path / "clean", fmu_dir, plot=False).summary
+    sensed = run_system(load_scenario("pdff-spring-gear-sensors"), tmp_path / "sensed", fmu_dir,
+                        plot=False).summary
+    for joint in ("joint1", "joint2"):
+        difference = sensed["tracking"][joint]["rmse_deg"] - clean["tracking"][joint]["rmse_deg"]
+        assert abs(difference) <= 0.05, (joint, difference)
+    assert sensed["tracking"] != clean["tracking"]  # the sensors were in the loop

@@ -139,24 +139,37 @@ def test_two_plant_instances_stay_independent(fmu_dir):
     assert np.array_equal(np.array(yb), drive_core(SpringGearArm({"pwm_period": 0.01}), inputs[:, ::-1], 0.005))
 
 
-def _raw_slave(path, model):
+def _raw_slave(path, model, parameters=None):
     md = read_model_description(str(path))
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=model,
                     instanceName="replay")
     fmu.instantiate()
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    types = {v.name: v.type for v in md.modelVariables}
+    for name, value in (parameters or {}).items():
+        if types[name] == "Integer":
+            fmu.setInteger([vr[name]], [value])
+        else:
+            fmu.setReal([vr[name]], [value])
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
-    vr = {v.name: v.valueReference for v in md.modelVariables}
     return fmu, vr
 
 
+#: models.md D.3 sensors (0.03 deg noise, 0.088 deg quantisation, 0.01 bar noise), SI
+PROTOTYPE_SENSORS = {"angle_noise_std": math.radians(0.03), "angle_resolution": math.radians(0.088),
+                     "pressure_noise_std": 1000.0, "sensor_seed": 7}
+
+
+@pytest.mark.parametrize("sensors", [{}, PROTOTYPE_SENSORS], ids=["true outputs", "sensor noise"])
 @pytest.mark.parametrize("model, make_inputs, dt", [
     ("PamAntagonisticArm", antagonistic_inputs, 0.01),
     ("PamSpringGearArm", spring_gear_inputs, 0.005),
 ])
-def test_fmu_state_replay_is_bit_identical(fmu_dir, model, make_inputs, dt):
-    fmu, vr = _raw_slave(fmu_dir / f"{model}.fmu", model)
+def test_fmu_state_replay_is_bit_identical(fmu_dir, model, make_inputs, dt, sensors):
+    """The complete state includes the sensor noise generator: a replay draws the same noise."""
+    fmu, vr = _raw_slave(fmu_dir / f"{model}.fmu", model, sensors)
     names = [n for n, _ in SIGNALS[model]["input"]]
     outputs = [vr[n] for n, _ in SIGNALS[model]["output"]]
     inputs = make_inputs(400)
@@ -180,7 +193,12 @@ def test_fmu_state_replay_is_bit_identical(fmu_dir, model, make_inputs, dt):
     fmu.terminate()
     fmu.freeInstance()
     assert first == second == third
-    assert len({row[0] for row in first}) > 100
+    if not sensors:
+        assert len({row[0] for row in first}) > 100
+    else:  # the angle moves over the quantisation grid; the pressure noise never repeats
+        counts = [row[0] / sensors["angle_resolution"] for row in first]
+        assert all(abs(c - round(c)) < 1e-9 for c in counts) and len({round(c) for c in counts}) > 50
+        assert len({row[-1] for row in first}) == len(first)
 
 
 @pytest.mark.parametrize("model, parameters, name", [
@@ -190,6 +208,9 @@ def test_fmu_state_replay_is_bit_identical(fmu_dir, model, make_inputs, dt):
     ("PamSpringGearArm", {"pam_tube_volume": -1e-6}, "pam_tube_volume"),
     ("PamSpringGearArm", {"pwm_period": 0.0}, "pwm_period"),
     ("PamSpringGearArm", {"pam1_pivot_distance": 0.01}, "pam1_pivot_distance"),
+    ("PamAntagonisticArm", {"angle_noise_std": -1e-4}, "angle_noise_std"),
+    ("PamSpringGearArm", {"angle_resolution": math.inf}, "angle_resolution"),
+    ("PamSpringGearArm", {"sensor_seed": -1}, "sensor_seed"),
 ])
 def test_fmu_refuses_invalid_parameters_naming_them(fmu_dir, model, parameters, name):
     slave = FmuSlave("plant", fmu_dir / f"{model}.fmu", 0.01)

@@ -108,6 +108,8 @@ def test_state_replay_is_bit_identical(form):
         (dict(trace_bound=math.nan), "trace_bound"),
         (dict(initial_covariance=1e6, trace_bound=1e3), "trace_bound"),
         (dict(form="qr"), "form"),
+        (dict(dead_zone=-0.1), "dead_zone"),
+        (dict(dead_zone=math.nan), "dead_zone"),
         (dict(initial_parameters=[0.0, math.inf]), "initial_parameters"),
     ],
 )
@@ -133,3 +135,28 @@ def test_non_finite_update_leaves_state_unchanged(form, phi, y):
     with pytest.raises(ValueError):
         rls.update(phi, y)
     assert np.array_equal(rls.get_state(), before)
+
+
+@pytest.mark.parametrize("form", ["covariance", "ud"])
+def test_dead_zone_skips_small_errors_exactly_and_updates_large_ones_as_without_it(form):
+    """models.md A.6: ``|e| <= e_dz`` leaves theta and P as they are; otherwise the plain update."""
+    theta0 = [-1.9, 0.9, 0.5, 0.3]
+    with_zone = RecursiveLeastSquares(theta0, forgetting_factor=0.98, form=form, dead_zone=0.05)
+    plain = RecursiveLeastSquares(theta0, forgetting_factor=0.98, form=form)
+    phi = np.array([-0.2, -0.1, 0.4, -0.3])
+    predicted = float(phi @ np.array(theta0))
+    before = with_zone.get_state()
+    for error in (0.05, -0.05, 0.0, 0.0499):
+        assert with_zone.update(phi, predicted + error) == pytest.approx(error, abs=1e-15)
+        assert with_zone.get_state().tolist() == before.tolist()
+    assert with_zone.update(phi, predicted + 0.2) == plain.update(phi, predicted + 0.2)
+    assert with_zone.get_state().tolist() == plain.get_state().tolist()
+    assert with_zone.get_state().tolist() != before.tolist()
+
+
+def test_zero_dead_zone_updates_on_every_sample():
+    """e_dz = 0 is off: a sample with zero error still applies the forgetting to P."""
+    estimator = RecursiveLeastSquares([0.0, 0.0], forgetting_factor=0.5, initial_covariance=1.0,
+                                      trace_bound=math.inf, dead_zone=0.0)
+    assert estimator.update([0.0, 0.0], 0.0) == 0.0
+    assert estimator.covariance.tolist() == (2.0 * np.eye(2)).tolist()  # P / lambda

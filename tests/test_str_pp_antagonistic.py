@@ -38,6 +38,25 @@ def test_paper_poles_drive_the_arm_into_a_saturated_limit_cycle(fmu_dir, tmp_pat
         assert summary["saturation"][f"{joint}_last_5s"]["total_variation_V"] > 100.0
 
 
+def test_encoder_quantisation_drives_plain_rls_and_a_dead_zone_of_two_counts_stops_it(fmu_dir, tmp_path):
+    """strpp-antagonistic-encoder (models.md B.1 encoder, 0.025 deg a count; A.6 dead zone)."""
+    count_deg = 0.025
+    noise_free = run_system(load_scenario("strpp-antagonistic"), tmp_path / "free", fmu_dir, plot=False).summary
+    summary = run_system(load_scenario("strpp-antagonistic-encoder"), tmp_path / "enc", fmu_dir, plot=False).summary
+    assert summary["status"] == "completed"
+    for joint in JOINTS:
+        plain, zone = summary["tracking"][f"{joint}_plain"], summary["tracking"][f"{joint}_dead_zone"]
+        # plain RLS fits the quantisation error while the joint holds: the b estimates wander by
+        # more than their own size (|b1| < 0.2 deg/V) and the loop holds off target by many counts
+        assert summary["estimates"][f"{joint}_plain"]["max_abs_deviation"] > 0.2
+        assert abs(plain["hold_mean_error_deg"]) > 10 * count_deg
+        # two counts of dead zone: the identified model is kept, and the loop is as good as
+        # with a noise-free measurement, holding within one count
+        assert summary["estimates"][f"{joint}_dead_zone"]["max_abs_deviation"] < 0.01
+        assert abs(zone["hold_mean_error_deg"]) <= count_deg
+        assert zone["rmse_deg"] <= noise_free["tracking"][joint]["rmse_deg"] + 0.01
+
+
 @pytest.mark.parametrize("joint", [1, 2])
 def test_initial_models_are_the_identified_oe_arx_of_the_arm(fmu_dir, tmp_path, capsys, joint):
     # the scenario comment says where a1_initial..b2_initial come from: re-run that command

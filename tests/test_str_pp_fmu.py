@@ -163,6 +163,7 @@ def test_fmu_refuses_nan_input_and_keeps_its_state(controller_fmu, bad_input):
         (dict(sample_time=0.0), "sample_time"),
         (dict(voltage_min=5.2), "voltage_min"),
         (dict(rls_form="qr"), "rls_form"),
+        (dict(rls_dead_zone=-1e-4), "rls_dead_zone"),
         (dict(b2_initial=-1.5), "b1_initial"),  # b1 + b2 = 0: no design from the start model
     ],
 )

@@ -9,7 +9,9 @@ Two numerically equivalent forms of the same estimator:
 
 Both bound the trace of ``P`` (covariance bounding against estimator wind-up when
 the regressor is not exciting and ``P`` grows like ``1/lambda^k``). Along a run both
-forms give the same estimates to rounding.
+forms give the same estimates to rounding. An optional dead zone skips every sample
+whose a-priori error is within the measurement's own noise or quantisation, so
+that the estimate does not wander while the loop holds still (models.md A.6).
 
 The estimator is transactional: an update that would produce a non-finite
 estimate or covariance raises ``ValueError`` and leaves the state unchanged.
@@ -41,6 +43,10 @@ class RecursiveLeastSquares:
         ``n * p0``, so that the start covariance is the one asked for.
     form : {"covariance", "ud"}
         Which of the two equivalent updates to use.
+    dead_zone : float
+        e_dz >= 0: a sample whose a-priori error satisfies ``|e| <= e_dz`` leaves
+        the estimate and the covariance unchanged [units of y]; 0 (default) updates
+        on every sample.
 
     Raises
     ------
@@ -55,6 +61,7 @@ class RecursiveLeastSquares:
         initial_covariance: float = 1.0,
         trace_bound: float = 1e3,
         form: str = "covariance",
+        dead_zone: float = 0.0,
     ) -> None:
         theta0 = np.array(initial_parameters, dtype=float)
         if theta0.ndim != 1 or theta0.size == 0 or not np.all(np.isfinite(theta0)):
@@ -74,6 +81,9 @@ class RecursiveLeastSquares:
             )
         if form not in RLS_FORMS:
             raise ValueError(f"form must be one of {RLS_FORMS}, got {form!r}")
+        if not (math.isfinite(dead_zone) and dead_zone >= 0.0):
+            raise ValueError(f"dead_zone must be finite and >= 0, got {dead_zone!r}")
+        self.dead_zone = float(dead_zone)
         self.forgetting_factor = float(forgetting_factor)
         self.initial_covariance = float(initial_covariance)
         self.trace_bound = float(trace_bound)
@@ -126,7 +136,8 @@ class RecursiveLeastSquares:
         Returns
         -------
         float
-            The a-priori prediction error ``y(k) - phi(k) . theta(k-1)``.
+            The a-priori prediction error ``y(k) - phi(k) . theta(k-1)`` (also when
+            the dead zone skipped the update).
 
         Raises
         ------
@@ -144,6 +155,8 @@ class RecursiveLeastSquares:
             # (an infinite denominator gives a zero gain), refuses the sample
             with np.errstate(over="raise", invalid="raise", divide="raise"):
                 error = float(measurement - phi @ self._theta)
+                if self.dead_zone > 0.0 and abs(error) <= self.dead_zone:
+                    return error
                 if self.form == "ud":
                     self._theta, self._U, self._d = self._ud_update(phi, error)
                 else:

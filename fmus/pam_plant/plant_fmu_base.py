@@ -1,10 +1,12 @@
 """The FMI layer shared by the wrappers of the `KernelPlant` cores (PamAntagonisticArm,
-PamSpringGearArm): outputs, stepping with finite-input check and clamp warnings, state."""
+PamSpringGearArm): outputs through the sensor model, stepping with finite-input check and
+clamp warnings, state."""
 import math
 
 import numpy as np
 
 from fmus.fmu_base import PamFmuBase
+from fmus.pam_plant.sensors import SEED_PARAMETER, SENSOR_PARAMETERS, Sensors
 
 
 class PlantFmuBase(PamFmuBase):
@@ -12,7 +14,9 @@ class PlantFmuBase(PamFmuBase):
 
     A subclass sets the class attributes below and implements `register_parameters`,
     `input_description` and `make_core`. Variables are registered in the order
-    parameters, inputs (`core_class.input_names`), outputs.
+    parameters, sensor parameters (`fmus.pam_plant.sensors`), inputs
+    (`core_class.input_names`), outputs. The outputs are what the sensors measure:
+    the core's true outputs unless a sensor parameter is set.
 
     Attributes
     ----------
@@ -38,11 +42,17 @@ class PlantFmuBase(PamFmuBase):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.register_parameters()
+        for parameter in SENSOR_PARAMETERS:
+            self.add_real(parameter.name, "parameter", parameter.unit, parameter.description,
+                          start=parameter.default)
+        self.add_integer(SEED_PARAMETER, "parameter", "Seed of the sensor noise generator (reproducible runs)",
+                         start=0)
         for name in self.core_class.input_names:
             self.add_real(name, "input", self.input_unit, self.input_description(name), start=self.input_start)
         for name, unit in zip(self.core_class.output_names, self.core_class.output_units):
             self.add_real(name, "output", unit, self.output_descriptions[name])
         self.core = None
+        self.sensors = None
         self._inputs = np.zeros(len(self.core_class.input_names))
         self._warned_clamped = set()
 
@@ -60,11 +70,13 @@ class PlantFmuBase(PamFmuBase):
 
     def initialize(self):
         self.core = self.make_core()
+        self.sensors = Sensors(self.core_class.output_names, self.angle_noise_std, self.angle_resolution,
+                               self.pressure_noise_std, int(getattr(self, SEED_PARAMETER)))
         self._warned_clamped = set()
         self._publish(self.core.outputs())
 
-    def _publish(self, outputs):
-        for name, value in zip(self.core_class.output_names, outputs):
+    def _publish(self, true_outputs):
+        for name, value in zip(self.core_class.output_names, self.sensors.measure(true_outputs)):
             setattr(self, name, float(value))
 
     def step(self, current_time, step_size):
@@ -83,8 +95,10 @@ class PlantFmuBase(PamFmuBase):
         return True
 
     def core_state(self):
-        return {"state": self.core.get_state().tolist(), "warned_clamped": sorted(self._warned_clamped)}
+        return {"state": self.core.get_state().tolist(), "warned_clamped": sorted(self._warned_clamped),
+                "sensors": self.sensors.get_state()}
 
     def restore_core_state(self, state):
         self.core.set_state(state["state"])
         self._warned_clamped = set(state["warned_clamped"])
+        self.sensors.set_state(state["sensors"])

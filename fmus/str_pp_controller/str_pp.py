@@ -189,6 +189,10 @@ class StrPpController:
         (``|b2| >= |b1|``).
     rls_form : {"covariance", "ud"}
         RLS implementation (numerically equivalent).
+    rls_dead_zone : float
+        RLS dead zone e_dz >= 0 [deg]: samples whose a-priori prediction error is
+        within it do not update the estimate (models.md A.6: about 2-3 times the
+        sensor noise or quantisation). 0 (default): update on every sample.
 
     Raises
     ------
@@ -212,6 +216,7 @@ class StrPpController:
         voltage_max: float = 5.5,
         prefilter: bool = False,
         rls_form: str = "covariance",
+        rls_dead_zone: float = 0.0,
     ) -> None:
         if not (math.isfinite(sample_time) and sample_time > 0.0):
             raise ValueError(f"sample_time must be finite and > 0, got {sample_time!r}")
@@ -235,6 +240,8 @@ class StrPpController:
             raise ValueError(f"initial_theta gives an ill-conditioned pole-placement design: {problem}")
         if rls_form not in RLS_FORMS:
             raise ValueError(f"rls_form must be one of {RLS_FORMS}, got {rls_form!r}")
+        if not (math.isfinite(rls_dead_zone) and rls_dead_zone >= 0.0):
+            raise ValueError(f"rls_dead_zone must be finite and >= 0, got {rls_dead_zone!r} deg")
 
         self.sample_time = float(sample_time)
         self.alpha = float(alpha)
@@ -250,6 +257,7 @@ class StrPpController:
             initial_covariance=initial_covariance,
             trace_bound=trace_bound,
             form=rls_form,
+            dead_zone=rls_dead_zone,
         )
         self._initial_design = solve_pole_placement(theta0, self.desired)
         self._warnings: list[str] = []

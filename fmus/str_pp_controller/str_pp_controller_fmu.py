@@ -50,6 +50,9 @@ class StrPpController(PamFmuBase):
                          "(bypassed while that zero is outside the unit circle)", start=False)
         self.add_string("rls_form", "parameter", "RLS implementation: covariance or ud (Bierman)",
                         start="covariance")
+        self.add_real("rls_dead_zone", "parameter", "rad", "RLS dead zone: samples whose a-priori angle "
+                      "prediction error is within it do not update the estimate (about 2-3 times the sensor "
+                      "noise or quantisation; 0: update on every sample)", start=0.0)
         self.add_real("reference_angle", "input", "rad", "Reference joint angle (deviation from the operating point)")
         self.add_real("measured_angle", "input", "rad", "Measured joint angle (deviation from the operating point)")
         self.add_real("valve_voltage", "output", "V", "Proportional valve command", start=5.0,
@@ -81,7 +84,8 @@ class StrPpController(PamFmuBase):
                 initial_theta=tuple(getattr(self, name) for name in _THETA_PARAMETERS),
                 initial_covariance=self.initial_covariance, trace_bound=self.trace_bound,
                 voltage_centre=self.voltage_centre, voltage_min=self.voltage_min, voltage_max=self.voltage_max,
-                prefilter=bool(self.prefilter), rls_form=str(self.rls_form))
+                prefilter=bool(self.prefilter), rls_form=str(self.rls_form),
+                rls_dead_zone=math.degrees(self.rls_dead_zone))
         except ValueError as error:
             raise ValueError(str(error).replace("initial_theta", "(" + ", ".join(_THETA_PARAMETERS) + ")")) from None
         self._next_sample = 0

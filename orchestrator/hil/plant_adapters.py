@@ -46,15 +46,19 @@ class LinkModelAdapter:
 
 class _ArmCoreAdapter:
     """A PAM arm core: ``input_names``, ``output_names``, ``output_units``, ``reset()``
-    and ``step(t, dt, inputs)``; the schema comes from the core's names and units."""
+    and ``step(t, dt, inputs)``; the schema comes from the core's names and units. The
+    outputs go through the sensor model (`fmus.pam_plant.sensors`), as in the plant FMU."""
 
     #: unit of every input of the core
     input_unit: str
     #: safe-state value of every input, by name
     safe_by_name: dict[str, float]
 
-    def __init__(self, core) -> None:
+    def __init__(self, core, sensor_parameters) -> None:
+        from fmus.pam_plant.sensors import Sensors
+
         self.core = core
+        self.sensors = Sensors.from_parameters(core.output_names, sensor_parameters)
         self.schema = Schema.from_names(
             inputs=[(name, self.input_unit) for name in core.input_names],
             outputs=list(zip(core.output_names, core.output_units)),
@@ -64,12 +68,13 @@ class _ArmCoreAdapter:
 
     def reset(self) -> tuple[float, ...]:
         self.time = 0.0
-        return tuple(float(value) for value in self.core.reset())
+        self.sensors.reset()
+        return tuple(float(value) for value in self.sensors.measure(self.core.reset()))
 
     def step(self, dt: float, inputs: Sequence[float]) -> tuple[float, ...]:
         outputs = self.core.step(self.time, dt, inputs)
         self.time += dt
-        return tuple(float(value) for value in outputs)
+        return tuple(float(value) for value in self.sensors.measure(outputs))
 
 
 class AntagonisticArmAdapter(_ArmCoreAdapter):
@@ -80,7 +85,7 @@ class AntagonisticArmAdapter(_ArmCoreAdapter):
     parameter_set : {"calibrated", "nominal"}
         models.md B.3 column.
     **overrides
-        Any core parameter by name, SI units.
+        Any core or sensor parameter by name, SI units.
     """
 
     input_unit = "V"
@@ -90,7 +95,8 @@ class AntagonisticArmAdapter(_ArmCoreAdapter):
     def __init__(self, parameter_set: str = "calibrated", **overrides) -> None:
         from fmus.pam_plant.antagonistic_arm import AntagonisticArm
 
-        super().__init__(AntagonisticArm(parameter_set, overrides or None))
+        core_parameters, sensor_parameters = _split_sensor_parameters(overrides)
+        super().__init__(AntagonisticArm(parameter_set, core_parameters or None), sensor_parameters)
 
 
 class SpringGearArmAdapter(_ArmCoreAdapter):
@@ -99,7 +105,7 @@ class SpringGearArmAdapter(_ArmCoreAdapter):
     Parameters
     ----------
     **overrides
-        Any core parameter by name, SI units.
+        Any core or sensor parameter by name, SI units.
     """
 
     input_unit = "1"
@@ -114,4 +120,13 @@ class SpringGearArmAdapter(_ArmCoreAdapter):
     def __init__(self, **overrides) -> None:
         from fmus.pam_plant.spring_gear_arm import SpringGearArm
 
-        super().__init__(SpringGearArm(overrides or None))
+        core_parameters, sensor_parameters = _split_sensor_parameters(overrides)
+        super().__init__(SpringGearArm(core_parameters or None), sensor_parameters)
+
+
+def _split_sensor_parameters(parameters: dict) -> tuple[dict, dict]:
+    """(core parameters, sensor parameters) of an arm adapter's keyword arguments."""
+    from fmus.pam_plant.sensors import SENSOR_PARAMETER_NAMES
+
+    sensors = {name: value for name, value in parameters.items() if name in SENSOR_PARAMETER_NAMES}
+    return {name: value for name, value in parameters.items() if name not in sensors}, sensors
