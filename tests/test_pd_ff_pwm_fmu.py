@@ -241,8 +241,8 @@ def test_paper_gains_do_not_transfer_to_the_table_c1_plant(fmu_dir, tmp_path):
 
 def test_prototype_sensors_cost_the_cascade_little(fmu_dir, tmp_path):
     """pdff-spring-gear-sensors against pdff-spring-gear: models.md D.3 case F (sensors) against
-    G (none) differ by 0.002 / 0.018 deg; the noise (0.03 deg) and the 12-bit steps (0.088 deg)
-    are small against the tracking error."""
+    G (none) differ by 0.002 / 0.007 deg over 2-8 s (0.002 / 0.018 over 0-8 s); the noise
+    (0.03 deg) and the 12-bit steps (0.088 deg) are small against the tracking error."""
     clean = run_system(load_scenario("pdff-spring-gear"), tmp_path / "clean", fmu_dir, plot=False).summary
     sensed = run_system(load_scenario("pdff-spring-gear-sensors"), tmp_path / "sensed", fmu_dir,
                         plot=False).summary

@@ -76,7 +76,8 @@ class PlantFmuBase(PamFmuBase):
         self._publish(self.core.outputs())
 
     def _publish(self, true_outputs):
-        for name, value in zip(self.core_class.output_names, self.sensors.measure(true_outputs)):
+        measured = self.sensors.measure(true_outputs) if self.sensors.active else true_outputs
+        for name, value in zip(self.core_class.output_names, measured):
             setattr(self, name, float(value))
 
     def step(self, current_time, step_size):
