@@ -91,6 +91,10 @@ class _Port:
     output_stop: int
 
 
+class _WallTimeLimitExceeded(Exception):
+    """Raised inside `Master.run` when the run's wall-time limit is crossed."""
+
+
 class Master:
     """Run a `System` whose slaves are given (FMUs, HIL rigs) on a fixed time grid.
 
@@ -103,14 +107,22 @@ class Master:
     pacer : object with ``wait_next()`` and ``summary()``, optional
         Real-time pacing (one call per macro step).
     progress : callable(t, stop_time), optional
+    wall_time_limit : float, optional
+        Longest wall time a `run` may take [s]; a run that takes longer ends with an
+        error status at the macro step that crosses it (checked every 16 steps), with
+        every sample up to there recorded. A hung call inside a slave is not interrupted.
     """
 
     def __init__(self, system: System, slaves: Mapping[str, Slave], recorded: list[str],
-                 pacer=None, progress: Optional[Callable[[float, float], None]] = None):
+                 pacer=None, progress: Optional[Callable[[float, float], None]] = None,
+                 wall_time_limit: Optional[float] = None):
+        if wall_time_limit is not None and not wall_time_limit > 0:
+            raise ScenarioError(f"wall-time limit must be > 0 s, got {wall_time_limit!r}")
         self.system = system
         self.slaves = dict(slaves)
         self.pacer = pacer
         self.progress = progress
+        self.wall_time_limit = wall_time_limit
         steps = [s.step_size for s in self.slaves.values()]
         self.macro_step = common_step(steps)
         # value vector: [outputs of each slave..., start values of unconnected inputs...]
@@ -200,6 +212,7 @@ class Master:
             previous_handler = signal.signal(signal.SIGINT, lambda *_: stop_requested.append(True))
         wall_start = time.perf_counter()
         next_progress = wall_start + 1.0
+        wall_deadline = math.inf if self.wall_time_limit is None else wall_start + self.wall_time_limit
         pacer, progress = self.pacer, self.progress
         block_time, row_values, block_rows = recorder.block_time, recorder.row_values, len(recorder.row_values)
         block_time[0] = t
@@ -242,6 +255,8 @@ class Master:
                 fill += 1
                 if pacer is not None:
                     pacer.wait_next()
+                if k % 16 == 0 and time.perf_counter() > wall_deadline:
+                    raise _WallTimeLimitExceeded
                 if progress is not None and k % 64 == 0:
                     now = time.perf_counter()
                     if now >= next_progress:
@@ -249,6 +264,8 @@ class Master:
                         next_progress = now + 0.2
         except KeyboardInterrupt:
             status = f"interrupted at t = {t:.6g} s"
+        except _WallTimeLimitExceeded:
+            status = f"error at t = {t:.6g} s: wall-time limit of {self.wall_time_limit:g} s exceeded"
         except (SlaveError, ScenarioError, OSError, ValueError) as error:
             status = f"error at t = {t:.6g} s: {error}"
         except Exception as error:  # anything else still ends the run with its summary

@@ -117,7 +117,7 @@ def make_fmu_slaves(system: System, fmu_dir: Path, replace: Mapping[str, Slave])
 def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optional[float] = None,
                replace: Optional[Mapping[str, Slave]] = None, real_time: bool = False,
                rt_priority: int = 0, progress: Optional[Callable[[float, float], None]] = None,
-               plot: bool = True) -> RunResult:
+               plot: bool = True, wall_time_limit: Optional[float] = None) -> RunResult:
     """Set up every slave, run, and write ``results.csv``, ``summary.json`` and the plots.
 
     `replace` maps component names to slaves that take their place (a HIL rig); those get
@@ -125,6 +125,7 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
     to the wall clock (`orchestrator.realtime.RealTimePacer`); it is implied by `replace`.
     `rt_priority` (1-99, needs the privilege) runs the paced loop, and only the loop, under
     SCHED_FIFO with that priority; a refusal raises `RealTimeSchedulingRefused` before it.
+    `wall_time_limit` [s] ends a run that takes longer with an error status (`Master`).
     Errors in the scenario or in slave set-up raise (`ScenarioError`, `SlaveError`) before
     anything runs; errors while running end the run with a status in the summary.
     """
@@ -145,7 +146,8 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
         # instantiation) may come between the handshake and the first COMMAND
         for name, slave in sorted(slaves.items(), key=lambda item: item[0] in replace):
             slave.setup(0.0, {} if name in replace else system.components[name].parameters)
-        master = Master(system, slaves, recorded_references(system), progress=progress)
+        master = Master(system, slaves, recorded_references(system), progress=progress,
+                        wall_time_limit=wall_time_limit)
         if real_time or replace:
             pacer = master.pacer = RealTimePacer(master.macro_step)
         recorder = Recorder(out_dir / "results.csv", master.recorded_signals)

@@ -120,6 +120,28 @@ def test_slave_error_keeps_every_sample_up_to_the_fault(fmu_dir, tmp_path):
     assert not result.completed
 
 
+def test_wall_time_limit_ends_the_run_with_every_sample_kept(fmu_dir, tmp_path):
+    """A run over its wall-time limit (a slow FMU: 2 ms per step) stops at the next check
+    (every 16 macro steps) with an error status, and keeps what it recorded."""
+    system = loop_system("gauss-seidel", stop=2.0, step_delay=0.002)
+    result = run_system(system, tmp_path, fmu_dir, plot=False, wall_time_limit=0.1)
+    summary = result.summary
+    assert not result.completed
+    assert summary["status"].startswith("error at t = ") and "wall-time limit of 0.1 s exceeded" in summary["status"]
+    assert summary["wall_time_s"] >= 0.1 and 0.0 < summary["end_time_s"] < 2.0
+    steps = round(summary["end_time_s"] / 0.01)
+    assert steps % 16 == 1  # checked after steps 0, 16, 32, ...
+    header, rows = read_results(tmp_path / "results.csv")
+    assert len(rows) == steps + 1 and rows[-1, 0] == pytest.approx(summary["end_time_s"])
+    assert np.allclose(rows[:, header.index("plant.joint_angle [deg]")],
+                       np.degrees(expected_loop(steps, False)), atol=1e-12)
+
+
+def test_a_non_positive_wall_time_limit_is_refused(fmu_dir, tmp_path):
+    with pytest.raises(ScenarioError, match="wall-time limit must be > 0 s, got 0"):
+        run_system(loop_system("gauss-seidel"), tmp_path, fmu_dir, plot=False, wall_time_limit=0)
+
+
 def test_ctrl_c_keeps_samples_and_writes_summary(fmu_dir, tmp_path):
     scenario = tmp_path / "slow.toml"
     scenario.write_text("""

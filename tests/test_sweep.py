@@ -108,6 +108,25 @@ def test_a_failing_run_is_recorded_and_the_others_complete(env_fmus, tmp_path, r
     assert code == 1 and "(2 done before, 1 now)" in stdout
 
 
+def test_a_run_over_its_timeout_fails_with_the_samples_it_recorded(env_fmus, tmp_path, monkeypatch):
+    """`--run-timeout`: the worker's run stops at the master's next wall-time check."""
+    from orchestrator.paths import component_fmu_path
+    from orchestrator.sweep.worker import FmuFile, RunTask, execute_run
+
+    monkeypatch.setenv("PAMCOSIM_SWEEP_CACHE", str(tmp_path / "cache"))
+    system = load_scenario(SCENARIO)
+    fmus = {}
+    for name, component in system.components.items():
+        path = component_fmu_path(component.fmu, env_fmus)
+        content = path.read_bytes()
+        fmus[name] = FmuFile(path.name, hashlib.sha256(content).hexdigest(), content)
+    outcome = execute_run(RunTask("0" * 64, system, {"controller.joint1_kp": 0.3}, 2.0, False, 1e-9), fmus)
+    assert outcome["status"] == "failed"
+    assert outcome["error"] == "error at t = 0.005 s: wall-time limit of 1e-09 s exceeded"  # after step 0
+    assert outcome["summary"]["end_time_s"] == 0.005
+    assert len(outcome["files"]["results.csv"].decode().splitlines()) == 1 + 2  # header, t = 0 and 0.005
+
+
 def test_interrupted_sweep_keeps_finished_runs_and_a_rerun_skips_them(env_fmus, tmp_path):
     out = tmp_path / "sweep"
     argv = [str(PAMCOSIM), "sweep", SCENARIO, "--out", str(out), "--workers", "1", "--no-plots",
@@ -212,6 +231,7 @@ def test_sweep_through_a_separately_started_scheduler_and_worker(env_fmus, tmp_p
     (["--grid", "controller.joint1_kp=1,2", "--workers", "0"], "--workers must be >= 1"),
     (["--random", "plant.link2_mass=uniform(0.3, 0.2)"], "needs a < b"),
     ([], "nothing to sweep"),
+    (["--grid", "controller.joint1_kp=1,2", "--run-timeout", "-1"], "run timeout must be > 0 s"),
 ])
 def test_bad_sweep_input_is_refused_before_any_run(env_fmus, tmp_path, run_cli, argv, message):
     code, _, stderr = run_cli("sweep", SCENARIO, "--out", str(tmp_path / "s"), *argv)

@@ -91,6 +91,7 @@ def test_run_key_depends_on_everything_that_decides_the_result():
     (lambda: SweepSpec("s", grid=[parse_grid_axis("c.kp=1"), parse_grid_axis("c.kp=2")]).runs(),
      "swept more than once: c.kp"),
     (lambda: SweepSpec("s", grid=[parse_grid_axis("c.kp=1")], fixed={"c.kp": 2}).runs(), "both fixed"),
+    (lambda: SweepSpec("s", grid=[parse_grid_axis("c.kp=1")], run_timeout=0.0).runs(), "run timeout must be > 0 s"),
 ])
 def test_bad_specs_are_refused_with_the_bad_part_named(make, message):
     with pytest.raises(SweepSpecError, match=f".*{message.replace('(', '.').replace(')', '.')}"):

@@ -35,6 +35,8 @@ def add_parser(sub):
     p.add_argument("--params", type=Path, action="append", default=[], metavar="FILE",
                    help="TOML file of [INSTANCE] tables of fixed parameters")
     p.add_argument("--stop-time", type=float, default=None, help="override the stop time of every run [s]")
+    p.add_argument("--run-timeout", type=float, default=None, metavar="S",
+                   help="a run that takes longer than S s of wall time fails (recorded, the sweep goes on)")
     p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")
     p.add_argument("--retry-failed", action="store_true", help="run again the runs recorded as failed")
     p.add_argument("--plot-metric", action="append", default=[], metavar="METRIC",
@@ -78,6 +80,8 @@ def build_spec(args):
         spec.seed = args.seed
     if args.stop_time is not None:
         spec.stop_time = args.stop_time
+    if args.run_timeout is not None:
+        spec.run_timeout = args.run_timeout
     if args.plot_metric:
         spec.plot_metrics = list(args.plot_metric)
     spec.check()

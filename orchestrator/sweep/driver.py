@@ -331,7 +331,8 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
             raise SweepError("interrupted while starting the cluster; no run was started") from None
         try:
             cluster_info = check_workers(client, scheduler, version)
-            tasks = [(run, RunTask(key, system, run.parameters, spec.stop_time, run_plots)) for run, key in pending]
+            tasks = [(run, RunTask(key, system, run.parameters, spec.stop_time, run_plots, spec.run_timeout))
+                     for run, key in pending]
             interrupted = execute_runs(client, tasks, fmus, runs_dir, records, lost, bar)
         finally:
             if bar:

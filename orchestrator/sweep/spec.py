@@ -17,6 +17,7 @@ A study file (``orchestrator/scenarios/studies/NAME.toml``) holds the same in TO
     description = "one line"
     scenario = "pdff-spring-gear"
     stop_time = 6.0                     # optional override [s]
+    run_timeout = 60.0                  # optional: a run taking longer fails [s wall]
     samples = 20                        # random draws (default 10)
     seed = 1                            # default 0
     plot_metrics = ["tracking.joint1.rmse_deg"]   # optional: the metrics plotted
@@ -190,6 +191,7 @@ class SweepSpec:
     seed: int = 0
     fixed: dict = field(default_factory=dict)     # target -> value (the study's [set] and --set)
     stop_time: float | None = None
+    run_timeout: float | None = None              # wall-time limit of each run [s]
     plot_metrics: list = field(default_factory=list)
     study: str | None = None
     description: str = ""
@@ -210,6 +212,8 @@ class SweepSpec:
             raise SweepSpecError("nothing to sweep: give --grid and/or --random (or a --study)")
         if self.stop_time is not None and not self.stop_time > 0:
             raise SweepSpecError(f"stop time must be > 0 s, got {self.stop_time}")
+        if self.run_timeout is not None and not self.run_timeout > 0:
+            raise SweepSpecError(f"run timeout must be > 0 s, got {self.run_timeout}")
 
     @property
     def sample_count(self) -> int:
@@ -254,6 +258,7 @@ class SweepSpec:
             "seed": self.seed,
             "fixed": dict(self.fixed),
             "stop_time_s": self.stop_time,
+            "run_timeout_s": self.run_timeout,
         }
 
 
@@ -273,7 +278,8 @@ def load_study(name_or_path: str) -> SweepSpec:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as error:
         raise SweepSpecError(f"{path}: malformed TOML: {error}") from None
-    known = {"description", "scenario", "stop_time", "samples", "seed", "plot_metrics", "set", "grid", "random"}
+    known = {"description", "scenario", "stop_time", "run_timeout", "samples", "seed", "plot_metrics", "set", "grid",
+             "random"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise SweepSpecError(f"{where}: unknown keys {', '.join(unknown)} (known: {', '.join(sorted(known))})")
@@ -294,7 +300,7 @@ def load_study(name_or_path: str) -> SweepSpec:
             raise SweepSpecError(f"{random_where}: expected \"uniform(a, b)\" or \"normal(mean, std)\"")
         (target,) = _parse_targets(target, random_where)
         random.append(parse_distribution(target, text, random_where))
-    for name, kind in (("samples", int), ("seed", int), ("stop_time", (int, float))):
+    for name, kind in (("samples", int), ("seed", int), ("stop_time", (int, float)), ("run_timeout", (int, float))):
         if name in data and (not isinstance(data[name], kind) or isinstance(data[name], bool)):
             raise SweepSpecError(f"{where}: {name} must be a number, got {data[name]!r}")
     fixed = data.get("set", {})
@@ -303,5 +309,6 @@ def load_study(name_or_path: str) -> SweepSpec:
     return SweepSpec(scenario=data["scenario"], grid=grid, random=random, samples=data.get("samples"),
                      seed=data.get("seed", 0), fixed=dict(fixed),
                      stop_time=float(data["stop_time"]) if "stop_time" in data else None,
+                     run_timeout=float(data["run_timeout"]) if "run_timeout" in data else None,
                      plot_metrics=list(data.get("plot_metrics", [])), study=path.stem,
                      description=data.get("description", ""))

@@ -66,6 +66,7 @@ class RunTask:
     parameters: dict        # target -> value of this run
     stop_time: float | None
     plots: bool
+    wall_time_limit: float | None = None  # [s]; a run taking longer fails
 
 
 def execute_run(task: RunTask, fmus: dict) -> dict:
@@ -90,7 +91,8 @@ def execute_run(task: RunTask, fmus: dict) -> dict:
                 system.components[name].fmu = str(local_fmu(fmu))
             for target, value in task.parameters.items():
                 system.set_parameter(target, value)
-            result = run_system(system, folder, folder, stop_time=task.stop_time, plot=task.plots)
+            result = run_system(system, folder, folder, stop_time=task.stop_time, plot=task.plots,
+                                wall_time_limit=task.wall_time_limit)
             summary = result.summary
             if result.completed:
                 status = "completed"
