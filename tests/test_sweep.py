@@ -111,20 +111,44 @@ def test_a_failing_run_is_recorded_and_the_others_complete(env_fmus, tmp_path, r
 def test_a_run_over_its_timeout_fails_with_the_samples_it_recorded(env_fmus, tmp_path, monkeypatch):
     """`--run-timeout`: the worker's run stops at the master's next wall-time check."""
     from orchestrator.paths import component_fmu_path
-    from orchestrator.sweep.worker import FmuFile, RunTask, execute_run
+    from orchestrator.sweep.worker import RunTask, SentFile, execute_run
 
     monkeypatch.setenv("PAMCOSIM_SWEEP_CACHE", str(tmp_path / "cache"))
     system = load_scenario(SCENARIO)
     fmus = {}
     for name, component in system.components.items():
         path = component_fmu_path(component.fmu, env_fmus)
-        content = path.read_bytes()
-        fmus[name] = FmuFile(path.name, hashlib.sha256(content).hexdigest(), content)
+        fmus[name] = SentFile.read(path)
     outcome = execute_run(RunTask("0" * 64, system, {"controller.joint1_kp": 0.3}, 2.0, False, 1e-9), fmus)
     assert outcome["status"] == "failed"
     assert outcome["error"] == "error at t = 0.005 s: wall-time limit of 1e-09 s exceeded"  # after step 0
     assert outcome["summary"]["end_time_s"] == 0.005
     assert len(outcome["files"]["results.csv"].decode().splitlines()) == 1 + 2  # header, t = 0 and 0.005
+
+
+def test_a_data_file_the_run_reads_travels_with_it(env_fmus, tmp_path, monkeypatch):
+    """A CSV source: the worker runs on the bytes the client read, not on the client's path."""
+    from orchestrator.paths import component_fmu_path
+    from orchestrator.sweep.driver import run_input_files
+    from orchestrator.sweep.worker import RunTask, SentFile, execute_run
+    from orchestrator.system import parse_system
+
+    monkeypatch.setenv("PAMCOSIM_SWEEP_CACHE", str(tmp_path / "cache"))
+    csv_file = tmp_path / "client" / "valve.csv"
+    csv_file.parent.mkdir()
+    csv_file.write_text("time,valve\n" + "".join(f"{0.1 * k:.1f},{5.0 + 0.3 * (-1) ** k}\n" for k in range(21)))
+    system = parse_system({
+        "stop_time": 1.0, "components": {"plant": {"fmu": "PamLinkModel", "step": 0.01}},
+        "sources": {"valve": {"kind": "csv", "unit": "V", "file": str(csv_file), "column": "valve"}},
+        "connections": [["valve", "plant.valve_voltage"]]}, "csv-link")
+    run_system(system, tmp_path / "direct", env_fmus, plot=False)
+    assert run_input_files(system, {}) == {"valve.file": csv_file}
+    inputs = {"valve.file": SentFile.read(csv_file)}
+    fmus = {name: SentFile.read(component_fmu_path(c.fmu, env_fmus)) for name, c in system.components.items()}
+    csv_file.rename(tmp_path / "moved.csv")  # the worker cannot read the client's file
+    outcome = execute_run(RunTask("0" * 64, system, {}, None, False, None, inputs), fmus)
+    assert outcome["status"] == "completed", outcome["error"]
+    assert outcome["files"]["results.csv"] == (tmp_path / "direct" / "results.csv").read_bytes()
 
 
 def test_interrupted_sweep_keeps_finished_runs_and_a_rerun_skips_them(env_fmus, tmp_path):

@@ -75,6 +75,10 @@ def test_run_key_depends_on_everything_that_decides_the_result():
                 run.key("scenario text", {}, None, "0.1.0", {"plant": "another model"})}) == 6
     (other,) = SweepSpec("s", grid=[parse_grid_axis("c.kp=2")]).runs()
     assert other.key("scenario text", {}, None, "0.1.0") != key
+    # the data files a run reads count by content; a run that reads none keeps its key
+    assert run.key("scenario text", {}, None, "0.1.0", {}, {}) == key
+    with_csv = run.key("scenario text", {}, None, "0.1.0", {}, {"ref.file": "digest a"})
+    assert len({key, with_csv, run.key("scenario text", {}, None, "0.1.0", {}, {"ref.file": "digest b"})}) == 3
 
 
 @pytest.mark.parametrize("make, message", [

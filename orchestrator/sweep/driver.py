@@ -41,7 +41,7 @@ from typing import Optional, TextIO
 from orchestrator.paths import component_fmu_path, write_atomically
 from orchestrator.runner import json_safe, scalar_metrics
 from orchestrator.sweep.spec import SweepSpec, SweepSpecError
-from orchestrator.sweep.worker import FmuFile, RunTask, execute_run
+from orchestrator.sweep.worker import RunTask, SentFile, execute_run
 from orchestrator.system import ScenarioError, System, load_scenario
 
 RECORD = "record.json"
@@ -71,6 +71,24 @@ class SweepResult:
     @property
     def failed(self) -> list:
         return [row for row in self.rows if row["status"] == "failed"]
+
+
+#: parameters that name a data file the run reads, by FMU model: the file goes to the
+#: workers with the run (they may not see the client's file system)
+FILE_PARAMETERS = {"SignalSource": ("file",), "PdFfPwmController": ("trajectory_file",)}
+
+
+def run_input_files(system: System, parameters: dict) -> dict:
+    """Target -> path of every data file a run with `parameters` reads (`FILE_PARAMETERS`;
+    a name that is no file is left to the run, which reports it)."""
+    files = {}
+    for name, component in system.components.items():
+        for parameter in FILE_PARAMETERS.get(Path(component.fmu).stem, ()):
+            target = f"{name}.{parameter}"
+            value = parameters.get(target, component.parameters.get(parameter))
+            if isinstance(value, str) and value and Path(value).is_file():
+                files[target] = Path(value)
+    return files
 
 
 def component_fmu_paths(system: System, fmu_dir: Path) -> dict:
@@ -305,24 +323,28 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
     # the FMUs' content is part of what a run depends on: a changed model is a new run
     fmu_digests = {name: fmu_content_digest(path) for name, path in sorted(fmu_paths.items())}
     version = project_version()
-    keys = [run.key(scenario_text, spec.fixed, spec.stop_time, version, fmu_digests) for run in runs]
+    sent: dict = {}  # path -> SentFile, each data file read once
+    inputs = []
+    for run in runs:
+        files = run_input_files(system, run.parameters)
+        inputs.append({target: sent.setdefault(path, SentFile.read(path)) for target, path in files.items()})
+    keys = [run.key(scenario_text, spec.fixed, spec.stop_time, version, fmu_digests,
+                    {target: file.sha256 for target, file in run_inputs.items()})
+            for run, run_inputs in zip(runs, inputs)]
     out_dir = Path(out_dir)
     runs_dir = out_dir / "runs"
     records, pending = {}, []
-    for run, key in zip(runs, keys):
+    for run, key, run_inputs in zip(runs, keys, inputs):
         record = read_record(runs_dir / key[:16], key)
         if record is not None and not (retry_failed and record["status"] != "completed"):
             records[key] = dict(record, from_previous=True)
         else:
-            pending.append((run, key))
+            pending.append((run, key, run_inputs))
     interrupted, lost = False, {}
     cluster_info = None
     if pending:
         runs_dir.mkdir(parents=True, exist_ok=True)
-        blobs = {}
-        for path in set(fmu_paths.values()):
-            content = path.read_bytes()
-            blobs[path] = FmuFile(path.name, hashlib.sha256(content).hexdigest(), content)
+        blobs = {path: SentFile.read(path) for path in set(fmu_paths.values())}
         fmus = {name: blobs[path] for name, path in fmu_paths.items()}
         bar = SweepProgress(len(pending), len(records), sys.stderr) if progress else None
         try:
@@ -331,8 +353,8 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
             raise SweepError("interrupted while starting the cluster; no run was started") from None
         try:
             cluster_info = check_workers(client, scheduler, version)
-            tasks = [(run, RunTask(key, system, run.parameters, spec.stop_time, run_plots, spec.run_timeout))
-                     for run, key in pending]
+            tasks = [(run, RunTask(key, system, run.parameters, spec.stop_time, run_plots, spec.run_timeout,
+                                   run_inputs)) for run, key, run_inputs in pending]
             interrupted = execute_runs(client, tasks, fmus, runs_dir, records, lost, bar)
         finally:
             if bar:

@@ -170,13 +170,16 @@ class Run:
     parameters: dict  # target -> value, in spec order
 
     def key(self, scenario_text: str, fixed: dict, stop_time: float | None, version: str,
-            fmu_digests: dict | None = None) -> str:
+            fmu_digests: dict | None = None, input_digests: dict | None = None) -> str:
         """SHA-256 of everything that decides the run's result: scenario file text, fixed
         overrides, the run's parameters, stop time, project version, and the content
-        digests of the FMUs (component -> digest)."""
-        content = json.dumps({"scenario": scenario_text, "fixed": fixed, "parameters": self.parameters,
-                              "stop_time": stop_time, "version": version, "fmus": fmu_digests or {}},
-                             sort_keys=True, default=repr)
+        digests of the FMUs (component -> digest) and of the data files the run reads
+        (target -> digest)."""
+        decisive = {"scenario": scenario_text, "fixed": fixed, "parameters": self.parameters,
+                    "stop_time": stop_time, "version": version, "fmus": fmu_digests or {}}
+        if input_digests:  # absent when the run reads no data file: the keys of such runs stay
+            decisive["inputs"] = input_digests
+        content = json.dumps(decisive, sort_keys=True, default=repr)
         return hashlib.sha256(content.encode()).hexdigest()
 
 

@@ -1,9 +1,11 @@
 """What a Dask worker does for one run of a sweep.
 
 The client sends the FMU files once per worker (a broadcast, keyed by their SHA-256);
-`local_fmu` writes each into a per-user cache folder the first time and finds it there
+`local_copy` writes each into a per-user cache folder the first time and finds it there
 afterwards, and `orchestrator.fmu_slave` keeps one extraction per FMU file for the life
-of the process, so a worker unpacks each FMU once however many runs it does.
+of the process, so a worker unpacks each FMU once however many runs it does. The data
+files a run reads (a CSV source, a CSV trajectory) travel with the run the same way and
+replace the client's paths in the run's parameters.
 
 `execute_run` runs the scenario in a temporary folder and returns its files and summary;
 the client writes them into the sweep's output folder. Nothing assumes a shared file
@@ -15,6 +17,7 @@ worker started with several threads does runs one after the other (start workers
 from __future__ import annotations
 
 import copy
+import hashlib
 import os
 import shutil
 import socket
@@ -22,7 +25,7 @@ import tempfile
 import threading
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from orchestrator.paths import write_atomically
@@ -31,29 +34,34 @@ from orchestrator.paths import write_atomically
 _RUN_LOCK = threading.Lock()
 
 
-def fmu_cache_folder() -> Path:
-    """Where workers keep the FMUs a client sent: ``$PAMCOSIM_SWEEP_CACHE`` or
-    ``$XDG_CACHE_HOME/pam-cosim/sweep-fmus`` (``~/.cache`` by default)."""
+def cache_folder() -> Path:
+    """Where workers keep the files a client sent: ``$PAMCOSIM_SWEEP_CACHE`` or
+    ``$XDG_CACHE_HOME/pam-cosim/sweep-files`` (``~/.cache`` by default)."""
     configured = os.environ.get("PAMCOSIM_SWEEP_CACHE")
     if configured:
         return Path(configured)
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "pam-cosim" / "sweep-fmus"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "pam-cosim" / "sweep-files"
 
 
 @dataclass(frozen=True)
-class FmuFile:
-    """An FMU sent to the workers: its file name, SHA-256 and bytes."""
+class SentFile:
+    """A file sent to the workers (an FMU, a CSV a run reads): its name, SHA-256 and bytes."""
 
     name: str
     sha256: str
     content: bytes
 
+    @classmethod
+    def read(cls, path: Path) -> "SentFile":
+        content = Path(path).read_bytes()
+        return cls(Path(path).name, hashlib.sha256(content).hexdigest(), content)
 
-def local_fmu(fmu: FmuFile) -> Path:
-    """The worker-local path of `fmu`: written once (atomically) into the cache folder."""
-    path = fmu_cache_folder() / fmu.sha256 / fmu.name
+
+def local_copy(sent: SentFile) -> Path:
+    """The worker-local path of `sent`: written once (atomically) into the cache folder."""
+    path = cache_folder() / sent.sha256 / sent.name
     if not path.is_file():
-        write_atomically(path, fmu.content)
+        write_atomically(path, sent.content)
     return path
 
 
@@ -67,12 +75,13 @@ class RunTask:
     stop_time: float | None
     plots: bool
     wall_time_limit: float | None = None  # [s]; a run taking longer fails
+    inputs: dict = field(default_factory=dict)  # target naming a data file -> SentFile
 
 
 def execute_run(task: RunTask, fmus: dict) -> dict:
     """Run `task` and return its outcome (never raises for a failed run).
 
-    `fmus` maps component names to the `FmuFile` they use. The outcome holds
+    `fmus` maps component names to the `SentFile` of the FMU they use. The outcome holds
     ``status`` ("completed" or "failed"), ``error`` (None or the message), ``summary``
     (the run's summary.json content, None if it never started), ``files`` (name -> bytes
     of every file the run wrote: results.csv up to a fault, summary.json, plots),
@@ -88,9 +97,11 @@ def execute_run(task: RunTask, fmus: dict) -> dict:
         try:
             system = copy.deepcopy(task.system)
             for name, fmu in fmus.items():
-                system.components[name].fmu = str(local_fmu(fmu))
+                system.components[name].fmu = str(local_copy(fmu))
             for target, value in task.parameters.items():
                 system.set_parameter(target, value)
+            for target, sent in task.inputs.items():
+                system.set_parameter(target, str(local_copy(sent)))
             result = run_system(system, folder, folder, stop_time=task.stop_time, plot=task.plots,
                                 wall_time_limit=task.wall_time_limit)
             summary = result.summary
