@@ -8,7 +8,7 @@ import pytest
 
 from fmus.catalog import CATALOG, FmuSource
 from orchestrator.fmu_build import build_all
-from tests.realtime_support import PACED_PRIORITY
+from tests.realtime_support import PACED_PRIORITY, RIG_PRIORITY
 
 TESTS = Path(__file__).resolve().parent
 TEST_FMUS = (FmuSource("PControllerTest", str(TESTS / "fmus" / "p_controller_test_fmu.py")),
@@ -46,6 +46,12 @@ def run_cli(capsys):
 
 @pytest.fixture(scope="session")
 def rt_priority_args() -> list[str]:
-    """``["--rt-priority", "20"]`` where this machine lets a process use SCHED_FIFO, else ``[]``
-    (for the CLI processes of the HIL tests; see `tests.realtime_support`)."""
+    """``["--rt-priority", "20"]`` for a master process of the HIL tests where this machine lets a
+    process use SCHED_FIFO, else ``[]`` (see `tests.realtime_support`)."""
     return ["--rt-priority", str(PACED_PRIORITY)] if PACED_PRIORITY else []
+
+
+@pytest.fixture(scope="session")
+def rig_rt_priority_args() -> list[str]:
+    """The same for a rig emulator process (a higher priority than the masters')."""
+    return ["--rt-priority", str(RIG_PRIORITY)] if RIG_PRIORITY else []

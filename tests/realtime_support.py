@@ -9,8 +9,11 @@ from __future__ import annotations
 
 from orchestrator.realtime import RealTimeSchedulingRefused, realtime_scheduling
 
-#: SCHED_FIFO priority of the tests' real-time loops (below the kernel's threaded IRQs at 50)
+#: SCHED_FIFO priority of the tests' real-time master loops (below the kernel's threaded IRQs at 50)
 RT_PRIORITY = 20
+#: SCHED_FIFO priority of the rig emulators: above the masters, whose pacer spins the last
+#: 0.2 ms of each period, so a rig always answers first (as a rig's own controller would)
+RIG_RT_PRIORITY = 30
 
 
 def fifo_permitted() -> bool:
@@ -22,5 +25,5 @@ def fifo_permitted() -> bool:
         return False
 
 
-#: the priority to give real-time loops here: `RT_PRIORITY`, or 0 where it is refused
-PACED_PRIORITY = RT_PRIORITY if fifo_permitted() else 0
+#: the priorities to give real-time loops here (masters, rigs), or 0 where SCHED_FIFO is refused
+PACED_PRIORITY, RIG_PRIORITY = (RT_PRIORITY, RIG_RT_PRIORITY) if fifo_permitted() else (0, 0)

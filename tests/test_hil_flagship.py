@@ -20,11 +20,11 @@ def plant_settings():
 
 
 @pytest.fixture
-def emulator(rt_priority_args):
+def emulator(rig_rt_priority_args):
     """A spring-gear rig set up at the scenario's start (pre-positioned: held there until the
     first COMMAND, as its operator would charge and place it), on a pseudo-terminal."""
     args = [sys.executable, "-m", "orchestrator.cli", "rig-emulator", "--plant", "spring-gear", "--port", "pty",
-            "--watchdog-periods", "20", "--pre-positioned", *rt_priority_args]
+            "--watchdog-periods", "20", "--pre-positioned", *rig_rt_priority_args]
     for setting in plant_settings():
         args += ["--set", setting]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -45,10 +45,10 @@ def test_flagship_against_the_rig_emulator_tracks_like_the_simulation(fmu_dir, t
     env = dict(os.environ, PAMCOSIM_FMU_DIR=str(fmu_dir))
     simulated = run_cli("run", "pdff-spring-gear", "--stop-time", "5", "--out", str(tmp_path / "sim"),
                         "--no-plots", env=env)
-    assert simulated.returncode == 0, simulated.stderr
+    assert simulated.returncode == 0, simulated.stdout + simulated.stderr
     hil = run_cli("run", "pdff-spring-gear", "--plant-port", emulator, "--stop-time", "5",
                   "--out", str(tmp_path / "hil"), "--no-plots", *rt_priority_args, env=env)
-    assert hil.returncode == 0, hil.stderr
+    assert hil.returncode == 0, hil.stdout + hil.stderr
     sim = json.loads((tmp_path / "sim" / "summary.json").read_text())
     real = json.loads((tmp_path / "hil" / "summary.json").read_text())
     assert real["status"] == "completed" and real["replaced_by_hil"] == ["plant"]
@@ -60,10 +60,10 @@ def test_flagship_against_the_rig_emulator_tracks_like_the_simulation(fmu_dir, t
         assert difference <= 0.3, (joint, real["tracking"][joint], sim["tracking"][joint])
 
 
-def test_identification_experiment_runs_on_the_rig(fmu_dir, tmp_path, rt_priority_args):
+def test_identification_experiment_runs_on_the_rig(fmu_dir, tmp_path, rt_priority_args, rig_rt_priority_args):
     """`pamcosim identify --plant-port`: the PRBS experiment through the HIL adapter."""
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "rig-emulator", "--plant", "link",
-                             "--watchdog-periods", "20", *rt_priority_args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--watchdog-periods", "20", *rig_rt_priority_args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         port = proc.stdout.readline().strip()
         env = dict(os.environ, PAMCOSIM_FMU_DIR=str(fmu_dir))
@@ -72,7 +72,7 @@ def test_identification_experiment_runs_on_the_rig(fmu_dir, tmp_path, rt_priorit
     finally:
         proc.terminate()
         proc.wait(timeout=10)
-    assert done.returncode == 0, done.stderr
+    assert done.returncode == 0, done.stdout + done.stderr
     report = json.loads((tmp_path / "identification.json").read_text())
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["replaced_by_hil"] == ["plant"] and summary["hil"]["plant"]["steps"] == 400

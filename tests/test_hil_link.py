@@ -96,11 +96,11 @@ class Emulator:
 
 
 @pytest.fixture
-def start_emulator(rt_priority_args):
+def start_emulator(rig_rt_priority_args):
     started = []
 
     def start(*options: str, plant: str = STAND_IN) -> Emulator:
-        emulator = Emulator(*options, *rt_priority_args, plant=plant)
+        emulator = Emulator(*options, *rig_rt_priority_args, plant=plant)
         started.append(emulator)
         return emulator
 
@@ -240,7 +240,9 @@ def test_corrupt_dropped_and_late_frames_below_threshold_are_counted_and_survive
 def test_corrupt_frames_above_threshold_raise_and_safe_reaches_the_rig(start_emulator):
     emulator = start_emulator("--fault", "corrupt:rate=0.5,dir=tx", "--seed", "3",
                               "--watchdog-periods", "10")
-    slave = connect(emulator.device)
+    # every corrupted answer is also an unanswered attempt, and a loaded machine adds late ones:
+    # the lost-frames limit (tested below) is set out of reach so that only corruption can trip
+    slave = connect(emulator.device, max_lost_frames=1000)
     error = run_until_fault(slave, 200)
     assert error.fault == "corrupt frames" and "corrupt frames" in str(error)
     assert "SAFE sent" in str(error)
