@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 
@@ -15,18 +14,3 @@ def component_fmu_path(fmu: str, folder: Path) -> Path:
     """The FMU file of a component: its ``fmu`` entry if that is a ``.fmu`` path, else
     ``folder/<fmu>.fmu`` (a model name from the catalog)."""
     return Path(fmu) if fmu.endswith(".fmu") else Path(folder) / f"{fmu}.fmu"
-
-
-def write_atomically(path: Path, content: bytes) -> None:
-    """Write `content` to `path` so that a reader sees the old file or the whole new one,
-    never a part (temporary file in the same folder, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(content)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise

@@ -23,12 +23,13 @@ import importlib
 import importlib.util
 import os
 import sys
-import tempfile
 import warnings
 from pathlib import Path
 from types import ModuleType
 
 import numba
+
+from fmus.common.files import write_atomically
 
 __all__ = ["kernel_cache_folder", "load_kernel"]
 
@@ -55,18 +56,6 @@ def _dependency_digest(kernel_source: bytes) -> str:
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:20]
-
-
-def _write_atomically(target: Path, content: bytes) -> None:
-    target.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=target.parent, suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(content)
-        os.replace(temporary, target)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 _codegen_ready = False
@@ -119,7 +108,7 @@ def load_kernel(module_name: str) -> ModuleType:
     copy = kernel_cache_folder() / f"{short_name}-{digest}" / f"{short_name}.py"
     try:
         if not copy.is_file() or copy.read_bytes() != source:
-            _write_atomically(copy, source)
+            write_atomically(copy, source)
     except OSError as error:
         warnings.warn(f"kernel cache {copy.parent} not writable ({error}); "
                       f"{module_name} compiles in every process", RuntimeWarning, stacklevel=2)

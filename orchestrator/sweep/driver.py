@@ -38,7 +38,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, TextIO
 
-from orchestrator.paths import component_fmu_path, write_atomically
+from fmus.common.files import write_atomically
+from orchestrator.paths import component_fmu_path
 from orchestrator.runner import json_safe, scalar_metrics
 from orchestrator.sweep.spec import SweepSpec, SweepSpecError
 from orchestrator.sweep.worker import RunTask, SentFile, execute_run

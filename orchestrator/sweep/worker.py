@@ -28,7 +28,7 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from orchestrator.paths import write_atomically
+from fmus.common.files import write_atomically
 
 #: one run at a time per process (see the module docstring)
 _RUN_LOCK = threading.Lock()
