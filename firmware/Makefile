@@ -33,7 +33,7 @@ $(OUT)/pamrig-host: $(CORE) host/host_main.c host/pins.h $(HEADERS)
 
 unit-tests: $(OUT)/test_core
 $(OUT)/test_core: $(CORE) tests/test_core.c $(HEADERS)
-	$(CC) -O1 -g $(WARNINGS) -Icore -I$(OUT) -o $@ $(CORE) tests/test_core.c
+	$(CC) -O1 -g $(WARNINGS) -Icore -I$(OUT) -o $@ $(CORE) tests/test_core.c -lm
 
 # the core, its wiring and one rig instance, linked for the SAM3X8E (no board HAL:
 # the Due's Arduino core is not packaged in Debian)
