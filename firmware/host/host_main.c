@@ -10,7 +10,7 @@
  *                the sensor pins (ADC and encoder counts) sampled at the next tick.
  *
  * Line faults for tests live in this serial driver, not in the core: --drop RATE and
- * --corrupt RATE (per frame, both directions), --stall-after S [--stall-for S] (neither
+ * --corrupt RATE (per frame; --fault-dir rx|tx|both, default both), --stall-after S [--stall-for S] (neither
  * reads nor sends; the control loop and the watchdog go on), --seed N.
  * Events go to stderr as JSON lines: ready, session, first_command, safe_state, stats.
  */
@@ -45,7 +45,7 @@ static void on_signal(int signum) { (void)signum; stop_requested = 1; }
 typedef struct {
     double drop_rate, corrupt_rate, stall_after_s, stall_for_s;
     uint64_t random_state;
-    int stalled;
+    int stalled, on_rx, on_tx; /* the directions --drop and --corrupt act on */
     uint32_t rx_dropped, rx_corrupted, tx_dropped, tx_corrupted, tx_blocked;
 } line_faults;
 
@@ -77,12 +77,12 @@ static void serial_send(void *context, const uint8_t *bytes, size_t length)
     uint8_t copy[PAMRIG_MAX_ENCODED_LENGTH + 1];
     if (f->stalled)
         return;
-    if (next_uniform(f) < f->drop_rate) {
+    if (f->on_tx && next_uniform(f) < f->drop_rate) {
         f->tx_dropped++;
         return;
     }
     memcpy(copy, bytes, length);
-    if (next_uniform(f) < f->corrupt_rate) {
+    if (f->on_tx && next_uniform(f) < f->corrupt_rate) {
         f->tx_corrupted++;
         flip_random_bit(f, copy, length);
     }
@@ -110,12 +110,12 @@ static void serial_receive(pamrig *rig, rx_splitter *rx, line_faults *f, const u
             continue;
         }
         rx->piece[rx->length++] = 0;
-        if (rx->length > 1 && next_uniform(f) < f->drop_rate) {
+        if (rx->length > 1 && f->on_rx && next_uniform(f) < f->drop_rate) {
             f->rx_dropped++;
             rx->length = 0;
             continue;
         }
-        if (rx->length > 1 && next_uniform(f) < f->corrupt_rate) {
+        if (rx->length > 1 && f->on_rx && next_uniform(f) < f->corrupt_rate) {
             f->rx_corrupted++;
             flip_random_bit(f, rx->piece, rx->length);
         }
@@ -195,7 +195,7 @@ static int send_pin_hello(int pins, uint32_t tick_us)
 static void usage(void)
 {
     fprintf(stderr, "usage: pamrig-host --pins FD [--tick-us N] [--watchdog-periods N] [--rt-priority P]\n"
-                    "                   [--drop RATE] [--corrupt RATE] [--stall-after S] [--stall-for S] [--seed N]\n");
+                    "                   [--drop RATE] [--corrupt RATE] [--fault-dir rx|tx|both] [--stall-after S] [--stall-for S] [--seed N]\n");
 }
 
 static void report_transitions(const pamrig *rig, pamrig_state *last, uint32_t tick_us, uint32_t tick)
@@ -220,6 +220,7 @@ int main(int argc, char **argv)
     uint32_t tick_us = 5000, watchdog_periods = 4;
     line_faults faults = {0};
     faults.stall_after_s = -1.0;
+    faults.on_rx = faults.on_tx = 1;
     faults.stall_for_s = 1e30;
     faults.random_state = 0x9E3779B97F4A7C15ull;
     for (int i = 1; i < argc; i++) {
@@ -235,6 +236,14 @@ int main(int argc, char **argv)
         else if (!strcmp(option, "--rt-priority")) rt_priority = atoi(value);
         else if (!strcmp(option, "--drop")) faults.drop_rate = atof(value);
         else if (!strcmp(option, "--corrupt")) faults.corrupt_rate = atof(value);
+        else if (!strcmp(option, "--fault-dir")) {
+            faults.on_rx = strcmp(value, "tx") != 0;
+            faults.on_tx = strcmp(value, "rx") != 0;
+            if (strcmp(value, "rx") && strcmp(value, "tx") && strcmp(value, "both")) {
+                fprintf(stderr, "pamrig-host: --fault-dir must be rx, tx or both, not %s\n", value);
+                return 2;
+            }
+        }
         else if (!strcmp(option, "--stall-after")) faults.stall_after_s = atof(value);
         else if (!strcmp(option, "--stall-for")) faults.stall_for_s = atof(value);
         else if (!strcmp(option, "--seed")) faults.random_state = 0x9E3779B97F4A7C15ull ^ strtoull(value, NULL, 10);

@@ -1,4 +1,4 @@
-"""Write protocol_v1.txt, the shared protocol test vectors (run from the repository root).
+"""Write protocol_v1.txt (or the file given), the shared protocol test vectors.
 
 Each vector is a byte stream as it arrives at a receiver, built here from the protocol's
 frames, and the results stated by construction: the frames a receiver must recover (type,
@@ -118,7 +118,7 @@ vector("payload_does_not_fit_type", b"".join(map(wire, misfit)), misfit, 0,
        comment="7-byte COMMAND, SAFE with payload, unknown type, short HELLO_REQUEST: ignored")
 
 
-def main() -> None:
+def main(out: Path = Path(__file__).parent / "protocol_v1.txt") -> None:
     lines = [f"# shared HIL protocol v1 test vectors; written by {Path(__file__).name}: do not edit", ""]
     for name, stream, frames, corrupt, answers, hello_hash, comment in VECTORS:
         lines.append(f"vector {name}")
@@ -135,8 +135,8 @@ def main() -> None:
             lines.append(f"answer {message_type:02x} {seq} {'-' if code is None else code}")
         lines.append("end")
         lines.append("")
-    (Path(__file__).parent / "protocol_v1.txt").write_text("\n".join(lines))
+    out.write_text("\n".join(lines))
 
 
 if __name__ == "__main__":
-    main()
+    main(*(Path(arg) for arg in sys.argv[1:2]))

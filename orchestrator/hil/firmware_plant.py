@@ -159,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="SCHED_FIFO priority of the firmware and of this process (needs the privilege)")
     parser.add_argument("firmware_options", nargs="*", metavar="-- FIRMWARE OPTION",
                         help="passed to the firmware after '--': --tick-us N --watchdog-periods N "
-                        "--drop R --corrupt R --stall-after S --stall-for S --seed N")
+                        "--drop R --corrupt R --fault-dir rx|tx|both --stall-after S --stall-for S --seed N")
     return parser
 
 

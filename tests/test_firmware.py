@@ -1,0 +1,260 @@
+"""The rig firmware (firmware/): its C core's unit tests, the shared protocol test vectors
+checked by both implementations, and the firmware in the loop (the host build on a real
+pseudo-terminal, its pins served by the Python plant core) under the flagship scenario."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import pytest
+
+from orchestrator.hil.protocol import FrameDecoder, Hello, ProtocolError, decode_message
+from orchestrator.hil.rig_emulator import RigEmulator
+from orchestrator.hil.plant_adapters import SpringGearArmAdapter
+from tests.test_hil_flagship import plant_settings, run_cli
+
+REPO = Path(__file__).resolve().parents[1]
+FIRMWARE = REPO / "firmware"
+VECTORS = FIRMWARE / "test_vectors" / "protocol_v1.txt"
+
+needs_compiler = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None,
+                                    reason="the firmware tests compile the C core: they need cc and make")
+
+
+def build(build_dir: Path, arm: str, *targets: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["make", "-s", "-C", str(FIRMWARE), *targets, f"ARM={arm}", f"BUILD={build_dir}",
+                           f"PYTHON={sys.executable}"], capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def firmware_build(tmp_path_factory) -> Path:
+    """The spring-gear host firmware and the core's unit tests, compiled with -Werror."""
+    if shutil.which("cc") is None or shutil.which("make") is None:
+        pytest.skip("needs cc and make to compile the firmware")
+    out = tmp_path_factory.mktemp("firmware")
+    done = build(out, "spring-gear", "host", "unit-tests")
+    assert done.returncode == 0, done.stdout + done.stderr
+    return out / "spring-gear"
+
+
+# ------------------------------------------------------------------ shared vectors
+
+
+def read_vectors(path: Path) -> list[dict]:
+    """The vectors of firmware/test_vectors/protocol_v1.txt (format: make_vectors.py)."""
+    vectors, current = [], None
+    for line in path.read_text().splitlines():
+        if not line or line.startswith("#"):
+            continue
+        key, _, rest = line.partition(" ")
+        if key == "vector":
+            current = {"name": rest, "bytes": b"", "frames": [], "answers": [], "hello_hash": None}
+        elif key == "bytes":
+            current["bytes"] += bytes.fromhex(rest)
+        elif key == "frame":
+            type_hex, seq, payload = rest.split()
+            current["frames"].append((int(type_hex, 16), int(seq), b"" if payload == "-" else bytes.fromhex(payload)))
+        elif key == "corrupt":
+            current["corrupt"] = int(rest)
+        elif key == "hello_hash":
+            current["hello_hash"] = rest
+        elif key == "answer":
+            type_hex, seq, code = rest.split()
+            current["answers"].append((int(type_hex, 16), int(seq), None if code == "-" else int(code)))
+        elif key == "end":
+            vectors.append(current)
+    return vectors
+
+
+class CollectingLink:
+    """A line that keeps what the rig sends (the vectors test the rig's logic, not timing)."""
+
+    device = "vectors"
+    closed = False
+
+    def __init__(self) -> None:
+        self.sent = bytearray()
+
+    def send(self, data: bytes) -> bool:
+        self.sent += data
+        return True
+
+
+@pytest.fixture(scope="module")
+def spring_gear_plant():
+    return SpringGearArmAdapter()
+
+
+def test_vector_file_is_what_its_generator_writes(tmp_path):
+    """The committed vectors are current: make_vectors.py writes the same file again."""
+    subprocess.run([sys.executable, str(FIRMWARE / "test_vectors" / "make_vectors.py"), str(tmp_path / "v.txt")],
+                   check=True, capture_output=True)
+    assert (tmp_path / "v.txt").read_text() == VECTORS.read_text()
+
+
+@pytest.mark.parametrize("vector", read_vectors(VECTORS), ids=lambda v: v["name"])
+def test_python_protocol_and_rig_emulator_agree_with_every_shared_vector(vector, spring_gear_plant):
+    decoder = FrameDecoder()
+    frames = decoder.feed(vector["bytes"])
+    assert [(f.type, f.seq, f.payload) for f in frames] == vector["frames"]
+    assert decoder.corrupt_frames == vector["corrupt"]
+    for frame in frames:
+        if vector["hello_hash"] and frame.type == Hello.TYPE:
+            hello = decode_message(frame)
+            ok = zlib.crc32(hello.schema_text.encode()) == hello.schema_hash
+            assert ok == (vector["hello_hash"] == "ok")
+    # a freshly booted spring-gear rig emulator answers as the vector says
+    link = CollectingLink()
+    rig = RigEmulator(spring_gear_plant, link, events=lambda event: None)
+    boot_hello = bytes(link.sent)
+    link.sent.clear()
+    rig._receive_bytes(vector["bytes"])
+    answers = []
+    for frame in FrameDecoder().feed(bytes(link.sent)):
+        try:
+            message = decode_message(frame)
+        except ProtocolError as error:
+            pytest.fail(f"the rig sent an invalid frame: {error}")
+        answers.append((frame.type, frame.seq, getattr(message, "code", None)))
+    assert answers == vector["answers"]
+    assert FrameDecoder().feed(boot_hello)[0].seq == 0
+
+
+@needs_compiler
+def test_c_core_unit_tests_and_every_shared_vector_pass(firmware_build):
+    done = subprocess.run([str(firmware_build / "test_core"), str(VECTORS)], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0, done.stdout
+    checked = [line for line in done.stdout.splitlines() if line.startswith("vector ")]
+    assert len(checked) == len(read_vectors(VECTORS)) > 10, done.stdout
+    assert done.stdout.rstrip().endswith(f"0 failed, {len(checked)} vectors")
+
+
+@needs_compiler
+def test_both_arms_build_and_their_generated_schema_is_the_documented_one(tmp_path, firmware_build):
+    """The headers generated from the Python adapters carry the hashes of docs/hil-protocol.md."""
+    done = build(tmp_path, "antagonistic", "host")
+    assert done.returncode == 0, done.stdout + done.stderr
+    for header, documented_hash in ((tmp_path / "antagonistic" / "pamrig_schema.h", 0x5EA49E4D),
+                                    (firmware_build / "pamrig_schema.h", 0xCA9442E0)):
+        assert f"#define PAMRIG_SCHEMA_HASH 0x{documented_hash:08X}ul" in header.read_text()
+
+
+# ------------------------------------------------------------- firmware in the loop
+
+
+class FirmwareRig:
+    """The host firmware with its pins served by the spring-gear plant, set up at the
+    scenario's start (pre-positioned), on a pseudo-terminal."""
+
+    def __init__(self, firmware: Path, rig_priority_args: list[str], *firmware_options: str) -> None:
+        args = [sys.executable, "-m", "orchestrator.hil.firmware_plant", "--firmware", str(firmware / "pamrig-host"),
+                "--plant", "spring-gear", "--pre-positioned", *rig_priority_args]
+        for setting in plant_settings():
+            args += ["--set", setting]
+        args += ["--", *firmware_options]
+        self.process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.port = self.process.stdout.readline().strip()
+        if not self.port.startswith("/dev/"):
+            self.process.kill()
+            pytest.fail(self.process.stderr.read())
+
+    def stop(self) -> list[dict]:
+        """Stop it; its events (JSON lines of stderr)."""
+        self.process.terminate()
+        _, err = self.process.communicate(timeout=10)
+        assert self.process.returncode == 0, err
+        return [json.loads(line) for line in err.splitlines() if line.startswith("{")]
+
+
+def trajectory_rmse_deg(a: Path, b: Path, column: str, after: float) -> float:
+    rows_a, rows_b = (list(csv.DictReader(open(path / "results.csv"))) for path in (a, b))
+    assert len(rows_a) == len(rows_b)
+    errors = [float(x[column]) - float(y[column]) for x, y in zip(rows_a, rows_b) if float(x["time [s]"]) >= after]
+    return math.sqrt(sum(e * e for e in errors) / len(errors))
+
+
+@needs_compiler
+def test_firmware_in_the_loop_tracks_within_0_1_deg_of_the_simulated_run(fmu_dir, tmp_path, firmware_build,
+                                                                        rt_priority_args, rig_rt_priority_args):
+    """master -> serial protocol -> C firmware -> pins -> Python plant core, 5 s in real time."""
+    env = dict(os.environ, PAMCOSIM_FMU_DIR=str(fmu_dir))
+    simulated = run_cli("run", "pdff-spring-gear", "--stop-time", "5", "--out", str(tmp_path / "sim"),
+                        "--no-plots", env=env)
+    assert simulated.returncode == 0, simulated.stdout + simulated.stderr
+    rig = FirmwareRig(firmware_build, rig_rt_priority_args, "--watchdog-periods", "20")
+    try:
+        hil = run_cli("run", "pdff-spring-gear", "--plant-port", rig.port, "--stop-time", "5",
+                      "--out", str(tmp_path / "fil"), "--no-plots", *rt_priority_args, env=env)
+    finally:
+        events = rig.stop()
+    assert hil.returncode == 0, hil.stdout + hil.stderr
+    summary = json.loads((tmp_path / "fil" / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["replaced_by_hil"] == ["plant"]
+    assert summary["hil"]["plant"]["steps"] == 1000 and summary["hil"]["plant"]["rig_tick_us"] == 5000
+    stats = [e for e in events if e["event"] == "stats" and "ticks" in e][0]
+    assert stats["commands"] >= 1000 and stats["rx_corrupt"] == 0
+    # the plant ran one tick per firmware tick from the first COMMAND: 5 s and the ticks after it
+    plant_steps = [e for e in events if e["event"] == "stats" and "plant_steps" in e][0]["plant_steps"]
+    assert plant_steps >= 1000
+    sim = json.loads((tmp_path / "sim" / "summary.json").read_text())
+    for joint in ("joint1", "joint2"):
+        after = 2.0  # the scenario's tracking window
+        rmse = trajectory_rmse_deg(tmp_path / "sim", tmp_path / "fil", f"plant.{joint}_angle [deg]", after)
+        assert rmse <= 0.1, (joint, rmse)
+        difference = abs(summary["tracking"][joint]["rmse_deg"] - sim["tracking"][joint]["rmse_deg"])
+        assert difference <= 0.1, (joint, summary["tracking"][joint], sim["tracking"][joint])
+
+
+@needs_compiler
+def test_line_faults_end_the_firmware_in_the_loop_run_in_the_safe_state(fmu_dir, tmp_path, firmware_build,
+                                                                       rt_priority_args, rig_rt_priority_args):
+    """Corrupt and dropped frames (counted and survived), then a stall: the master stops
+    with fault `stall` within its limit, and the firmware's watchdog puts the rig in its
+    safe state (inlets closed, exhausts open) by itself."""
+    env = dict(os.environ, PAMCOSIM_FMU_DIR=str(fmu_dir))
+    rig = FirmwareRig(firmware_build, rig_rt_priority_args, "--watchdog-periods", "4", "--corrupt", "0.02",
+                      "--drop", "0.02", "--seed", "5", "--stall-after", "1.0")
+    try:
+        hil = run_cli("run", "pdff-spring-gear", "--plant-port", rig.port, "--stop-time", "5",
+                      "--out", str(tmp_path / "fil"), "--no-plots", *rt_priority_args, env=env)
+    finally:
+        events = rig.stop()
+    summary = json.loads((tmp_path / "fil" / "summary.json").read_text())
+    assert summary["status"].startswith("error"), hil.stdout
+    assert "HIL stall" in hil.stdout and "the rig sent nothing" in hil.stdout, hil.stdout
+    assert 0.9 < summary["end_time_s"] < 1.3, summary["end_time_s"]
+    stats = [e for e in events if e["event"] == "stats" and "ticks" in e][0]
+    assert stats["rx_corrupted"] + stats["tx_corrupted"] > 0 and stats["rx_dropped"] + stats["tx_dropped"] > 0
+    assert stats["state"] == "safe" and stats["watchdog_trips"] == 1
+    safe = [e for e in events if e["event"] == "safe_state"]
+    assert safe and safe[0]["reason"] == "WATCHDOG", events
+    stall = [e for e in events if e["event"] == "fault_injected"][0]
+    # the watchdog trips 4 periods (20 ms) after the last COMMAND, within a tick
+    assert 0.0 < safe[0]["rig_time_s"] - stall["rig_time_s"] <= 0.020 + 0.005 + 1e-9
+
+
+@needs_compiler
+def test_heavy_corruption_stops_the_run_and_safe_reaches_the_firmware(fmu_dir, tmp_path, firmware_build,
+                                                                      rt_priority_args, rig_rt_priority_args):
+    """Half the rig's frames damaged: the master stops with fault `corrupt frames` and its
+    SAFE puts the firmware in the safe state."""
+    env = dict(os.environ, PAMCOSIM_FMU_DIR=str(fmu_dir))
+    rig = FirmwareRig(firmware_build, rig_rt_priority_args, "--watchdog-periods", "20", "--corrupt", "0.5",
+                      "--fault-dir", "tx", "--seed", "3")
+    try:
+        hil = run_cli("run", "pdff-spring-gear", "--plant-port", rig.port, "--stop-time", "2",
+                      "--out", str(tmp_path / "fil"), "--no-plots", *rt_priority_args, env=env)
+    finally:
+        events = rig.stop()
+    summary = json.loads((tmp_path / "fil" / "summary.json").read_text())
+    assert summary["status"].startswith("error") and "corrupt frames" in hil.stdout, hil.stdout
+    safe = [e for e in events if e["event"] == "safe_state"]
+    assert safe and safe[0]["reason"] == "SAFE_STATE", events  # the master's SAFE (the line to the rig is intact)
