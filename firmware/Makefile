@@ -22,10 +22,9 @@ ARM_FLAGS := -mcpu=cortex-m3 -mthumb -Os -ffunction-sections -fdata-sections $(W
 
 schema: $(OUT)/pamrig_schema.h
 
-# generated from the Python schema at every build (rewritten only when it changes)
-$(OUT)/pamrig_schema.h: FORCE
+# generated from the Python schema (the rig emulator's plant adapters and the plant cores)
+$(OUT)/pamrig_schema.h: tools/gen_schema.py $(wildcard ../orchestrator/hil/*.py ../fmus/pam_plant/*.py)
 	$(PYTHON) tools/gen_schema.py $(ARM) $@
-FORCE:
 
 host: $(OUT)/pamrig-host
 $(OUT)/pamrig-host: $(CORE) host/host_main.c host/pins.h $(HEADERS)
@@ -46,4 +45,4 @@ $(OUT)/cortex-m3/pamrig.elf: $(CORE) tools/size_probe.c $(HEADERS)
 	    -Wl,--gc-sections -Wl,-e,size_probe_main -o $@ $(CORE) tools/size_probe.c
 
 mega: schema
-	$(PYTHON) tools/build_arduino.py --arm $(ARM) --build $(OUT)/mega
+	$(PYTHON) tools/build_arduino.py --arm $(ARM) --header $(OUT)/pamrig_schema.h --build $(OUT)/mega

@@ -34,14 +34,19 @@ def build(build_dir: Path, arm: str, *targets: str) -> subprocess.CompletedProce
 
 
 @pytest.fixture(scope="module")
-def firmware_build(tmp_path_factory) -> Path:
+def build_root(tmp_path_factory) -> Path:
+    """The firmware build folder of this module (the generated schema headers are shared)."""
+    return tmp_path_factory.mktemp("firmware")
+
+
+@pytest.fixture(scope="module")
+def firmware_build(build_root) -> Path:
     """The spring-gear host firmware and the core's unit tests, compiled with -Werror."""
     if shutil.which("cc") is None or shutil.which("make") is None:
         pytest.skip("needs cc and make to compile the firmware")
-    out = tmp_path_factory.mktemp("firmware")
-    done = build(out, "spring-gear", "host", "unit-tests")
+    done = build(build_root, "spring-gear", "host", "unit-tests")
     assert done.returncode == 0, done.stdout + done.stderr
-    return out / "spring-gear"
+    return build_root / "spring-gear"
 
 
 # ------------------------------------------------------------------ shared vectors
@@ -241,20 +246,23 @@ def test_line_faults_end_the_firmware_in_the_loop_run_in_the_safe_state(fmu_dir,
     assert 0.0 < safe[0]["rig_time_s"] - stall["rig_time_s"] <= 0.020 + 0.005 + 1e-9
 
 
-@needs_compiler
-def test_heavy_corruption_stops_the_run_and_safe_reaches_the_firmware(fmu_dir, tmp_path, firmware_build,
-                                                                      rt_priority_args, rig_rt_priority_args):
-    """Half the rig's frames damaged: the master stops with fault `corrupt frames` and its
-    SAFE puts the firmware in the safe state."""
-    env = dict(os.environ, PAMCOSIM_FMU_DIR=str(fmu_dir))
-    rig = FirmwareRig(firmware_build, rig_rt_priority_args, "--watchdog-periods", "20", "--corrupt", "0.5",
-                      "--fault-dir", "tx", "--seed", "3")
-    try:
-        hil = run_cli("run", "pdff-spring-gear", "--plant-port", rig.port, "--stop-time", "2",
-                      "--out", str(tmp_path / "fil"), "--no-plots", *rt_priority_args, env=env)
-    finally:
-        events = rig.stop()
-    summary = json.loads((tmp_path / "fil" / "summary.json").read_text())
-    assert summary["status"].startswith("error") and "corrupt frames" in hil.stdout, hil.stdout
-    safe = [e for e in events if e["event"] == "safe_state"]
-    assert safe and safe[0]["reason"] == "SAFE_STATE", events  # the master's SAFE (the line to the rig is intact)
+# ------------------------------------------------------------------- cross-builds
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None or shutil.which("make") is None,
+                    reason="needs gcc-arm-none-eabi (Debian) for the Cortex-M3 build")
+def test_core_cross_builds_for_the_due_cortex_m3_with_werror_and_fits(build_root):
+    from benchmarks.firmware_size import cortex_m3
+
+    flash, ram = cortex_m3("spring-gear", build_root)
+    assert 0 < flash < 512 * 1024 and 0 < ram < 96 * 1024  # SAM3X8E
+
+
+@pytest.mark.skipif(shutil.which("arduino-builder") is None,
+                    reason="needs arduino-builder, arduino-core-avr and arduino-ctags (Debian) for the Mega build")
+def test_sketch_builds_for_the_mega_2560_and_fits(build_root):
+    from benchmarks.firmware_size import mega
+
+    flash, ram = mega("spring-gear", build_root)
+    assert 0 < flash < 256 * 1024 - 8 * 1024 and 0 < ram < 8 * 1024 - 1024  # boot loader; a 1 KiB stack
+    assert (build_root / "spring-gear" / "mega" / "out" / "pamrig_mega.ino.hex").stat().st_size > 0

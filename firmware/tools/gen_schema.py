@@ -43,6 +43,7 @@ def header(arm: str) -> str:
 #define {guard}
 
 #define PAMRIG_ARM_NAME "{arm}"
+#define PAMRIG_ARM_{arm.upper().replace("-", "_")} 1
 #define PAMRIG_N_INPUTS {len(schema.inputs)}u
 #define PAMRIG_N_OUTPUTS {len(schema.outputs)}u
 /** canonical schema text (docs/hil-protocol.md section 7) */
