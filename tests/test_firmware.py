@@ -266,3 +266,12 @@ def test_sketch_builds_for_the_mega_2560_and_fits(build_root):
     flash, ram = mega("spring-gear", build_root)
     assert 0 < flash < 256 * 1024 - 8 * 1024 and 0 < ram < 8 * 1024 - 1024  # boot loader; a 1 KiB stack
     assert (build_root / "spring-gear" / "mega" / "out" / "pamrig_mega.ino.hex").stat().st_size > 0
+
+
+@needs_compiler
+def test_pin_server_refuses_a_firmware_built_for_another_arm(firmware_build):
+    done = subprocess.run([sys.executable, "-m", "orchestrator.hil.firmware_plant", "--firmware",
+                           str(firmware_build / "pamrig-host"), "--plant", "antagonistic"],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and done.stdout == ""
+    assert "0xCA9442E0" in done.stderr and "0x5EA49E4D" in done.stderr, done.stderr

@@ -290,7 +290,7 @@ static void handle_frame(pamrig *rig, const pamrig_frame *frame)
 
 void pamrig_receive(pamrig *rig, const uint8_t *bytes, size_t length)
 {
-    pamrig_frame frame;
+    pamrig_frame frame = {0, 0, NULL, 0};
     for (size_t i = 0; i < length; i++)
         if (pamrig_decoder_feed(&rig->decoder, bytes[i], &frame))
             handle_frame(rig, &frame);

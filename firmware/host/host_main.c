@@ -279,8 +279,11 @@ int main(int argc, char **argv)
     tcsetattr(keep_open, TCSANOW, &raw_mode);
     fcntl(pty, F_SETFL, fcntl(pty, F_GETFL) | O_NONBLOCK);
 
-    signal(SIGINT, on_signal);
-    signal(SIGTERM, on_signal);
+    struct sigaction stop_action; /* no SA_RESTART: a blocked recv on the pins returns */
+    memset(&stop_action, 0, sizeof stop_action);
+    stop_action.sa_handler = on_signal;
+    sigaction(SIGINT, &stop_action, NULL);
+    sigaction(SIGTERM, &stop_action, NULL);
     signal(SIGPIPE, SIG_IGN);
 
     static pamrig rig; /* static: the core's buffers do not live on the stack */

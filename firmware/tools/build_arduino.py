@@ -5,6 +5,7 @@
 generated from the Python side in its ``src/`` folder, runs ``arduino-builder`` (packages
 arduino-builder, arduino-core-avr, arduino-ctags) and prints ``firmware_flash_bytes = N`` and
 ``firmware_ram_bytes = N`` (static RAM: globals and static buffers; the stack comes on top).
+Warnings are on (``-warnings all``); one in the sketch or the core fails the build.
 The .hex to flash is ``DIR/out/pamrig_mega.ino.hex`` (docs/firmware.md).
 """
 from __future__ import annotations
@@ -25,7 +26,7 @@ from gen_schema import ARMS, header  # noqa: E402
 #: needs it with avr-gcc 5.4)
 BUILDER = ["arduino-builder", "-hardware", "/usr/share/arduino/hardware", "-hardware",
            "/usr/share/arduino-builder", "-tools", "/usr/bin", "-fqbn", "arduino:avr:mega:cpu=atmega2560",
-           "-prefs=compiler.cpp.extra_flags=-DDECIMAL_DIG=17"]
+           "-prefs=compiler.cpp.extra_flags=-DDECIMAL_DIG=17", "-warnings", "all"]
 
 
 def stage(arm: str, build: Path, schema_header: Path | None = None) -> Path:
@@ -68,6 +69,12 @@ def main(argv=None) -> int:
                           capture_output=True, text=True)
     if done.returncode != 0:
         print(done.stdout + done.stderr, file=sys.stderr)
+        return 1
+    # -Werror for our code: any warning in the sketch or the core fails the build (the
+    # packaged Arduino core has warnings of its own, which are not ours to fix)
+    ours = [line for line in (done.stdout + done.stderr).splitlines() if "warning" in line and "/sketch/" in line]
+    if ours:
+        print("\n".join(ours), file=sys.stderr)
         return 1
     flash, ram = sizes(done.stdout)
     print(f"board = arduino:avr:mega:cpu=atmega2560 ({args.arm})")

@@ -65,6 +65,13 @@ class PinServer:
         This end of the SOCK_SEQPACKET pair.
     pre_positioned : bool
         Hold the plant at its initial state until the run lamp first lights.
+    events : callable, optional
+        Called with a dict for every event (default: one JSON line on stderr).
+
+    Raises
+    ------
+    PinError
+        If the firmware's pin hello does not fit the plant (schema hash, PWM period).
     """
 
     def __init__(self, plant, pins: socket.socket, *, pre_positioned: bool = False, events=None) -> None:
@@ -72,7 +79,7 @@ class PinServer:
         self.pins = pins
         self.held = pre_positioned
         self.steps = 0
-        self._events = events or (lambda event: print(json.dumps(event), file=sys.stderr, flush=True))
+        self.report = events or (lambda event: print(json.dumps(event), file=sys.stderr, flush=True))
         self._hello()
 
     def _hello(self) -> None:
@@ -139,7 +146,7 @@ class PinServer:
             _, tick, run_lamp, *levels = self._outputs_layout.unpack(data)
             if self.held and run_lamp:
                 self.held = False
-                self._events({"event": "released", "tick": tick})
+                self.report({"event": "released", "tick": tick})
             if not self.held:
                 self.outputs = tuple(self.plant.step(self.tick_s, levels))
                 self.steps += 1
@@ -191,13 +198,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         server = PinServer(plant, ours, pre_positioned=args.pre_positioned)
     except (PinError, OSError) as error:
         print(f"firmware_plant: {error}", file=sys.stderr)
+        ours.close()  # the firmware waits on the pins: closing them ends it
         firmware.terminate()
-        firmware.wait()
+        firmware.wait(timeout=10)
         return 2
     device = firmware.stdout.readline().strip()
     print(device, flush=True)
     if server.held:
-        server._events({"event": "plant_held", "until": "the run lamp (first COMMAND)"})
+        server.report({"event": "plant_held", "until": "the run lamp (first COMMAND)"})
     failure = None
     try:
         server.serve()  # returns when the firmware exits and its end of the pins closes
@@ -206,7 +214,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         firmware.terminate()
     status = firmware.wait()
     ours.close()
-    server._events({"event": "stats", "plant_steps": server.steps, "firmware_status": status})
+    server.report({"event": "stats", "plant_steps": server.steps, "firmware_status": status})
     if failure is not None:
         print(f"firmware_plant: {failure}", file=sys.stderr)
         return 1
