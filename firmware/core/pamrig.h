@@ -99,7 +99,7 @@ typedef struct {
 } pamrig_pwm;
 
 void pamrig_pwm_init(pamrig_pwm *pwm, uint32_t period_us);
-/** Restart the period at `now_us` (the next pamrig_pwm_update latches). */
+/** Restart the period: the next pamrig_pwm_update starts one and latches. */
 void pamrig_pwm_restart(pamrig_pwm *pwm);
 /** At time `now_us`: latch `duties` if a period starts, and write each valve's
  *  latched duty to `latched` (an exact multiple of 1/period_us). Returns 1 if a
@@ -144,7 +144,7 @@ typedef struct {
     uint32_t pwm_period_us;           /* for PWM_DUTY actuators */
 } pamrig_wiring;
 
-/** The arm's wiring (pamrig_wiring.c), in the order of the generated schema. */
+/** The arm's wiring (core/wiring_<arm>.c, one per build), in the order of the generated schema. */
 extern const pamrig_wiring pamrig_arm_wiring;
 
 /* --------------------------------------------------------------- the rig */
