@@ -55,13 +55,13 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--arm", choices=sorted(ARMS), default="spring-gear")
     parser.add_argument("--header", type=Path, help="the generated pamrig_schema.h of ARM (default: generate it)")
-    parser.add_argument("--build", type=Path, default=FIRMWARE.parent / "build" / "firmware" / "mega")
+    parser.add_argument("--build", type=Path, help="default: build/firmware/ARM/mega (as make -C firmware mega)")
     args = parser.parse_args(argv)
     if shutil.which("arduino-builder") is None:
         print("build_arduino: arduino-builder is not installed "
               "(apt-get install arduino-builder arduino-core-avr arduino-ctags)", file=sys.stderr)
         return 2
-    build = args.build.resolve()
+    build = (args.build or FIRMWARE.parent / "build" / "firmware" / args.arm / "mega").resolve()
     sketch = stage(args.arm, build, args.header)
     out = build / "out"
     out.mkdir(parents=True, exist_ok=True)
