@@ -18,6 +18,8 @@ from orchestrator.identification.neural import _Network, train_neural
 from orchestrator.identification.prbs import Prbs
 from orchestrator.identification.report import write_report, write_strpp_parameters
 
+pytestmark = pytest.mark.numerics
+
 TS = 0.01
 # seed 000 Fig. 9, link 1: (154.2 s + 131.1)/(s^2 + 6.337 s + 12.39) [deg/V]
 LINK1_TF = control.tf([154.2, 131.1], [1.0, 6.337, 12.39])

@@ -13,6 +13,8 @@ from orchestrator.identification.data import RawRecord
 from orchestrator.identification.experiment import PLANTS, experiment_system
 from orchestrator.identification.prbs import Prbs
 
+pytestmark = pytest.mark.numerics
+
 QUICK = ["--duration", "10", "--ga-generations", "5", "--nn-max-nfev", "3", "--hidden-units", "3"]
 
 

@@ -14,6 +14,8 @@ from orchestrator.fmu_slave import FmuSlave
 from orchestrator.slave import SlaveError
 from fmus.signal_source.waveforms import maximum_length_sequence
 
+pytestmark = pytest.mark.numerics
+
 # seed 000 Table 1: a1, a2, b1, b2 per link
 TABLE1 = {1: (-1.9374, 0.9386, 1.5, -1.4873), 2: (-1.9023, 0.90625, -0.97435, 1.0156)}
 

@@ -11,6 +11,8 @@ from fmus.pd_ff_pwm.feedforward import FeedforwardModel, FeedforwardTable, Traje
 from fmus.pd_ff_pwm.pressure_regulator import PressureRegulator
 from fmus.pd_ff_pwm.trajectory import CosineTrajectory, CsvTrajectory
 
+pytestmark = pytest.mark.numerics
+
 DEG = math.pi / 180.0
 SEED001 = CosineTrajectory((123 * DEG, 8 * DEG), (15 * DEG, 20 * DEG), math.pi / 2)
 SUPPLY_BAR = 6.0

@@ -11,6 +11,8 @@ from orchestrator.runner import run_system
 from orchestrator.slave import SlaveError
 from orchestrator.system import load_scenario
 
+pytestmark = pytest.mark.numerics
+
 MEASUREMENTS = ["joint1_angle", "joint2_angle", "pam1_pressure", "pam2_pressure"]
 OUTPUTS = ["pam1_inlet_duty", "pam1_exhaust_duty", "pam2_inlet_duty", "pam2_exhaust_duty",
            "pam1_pressure_reference", "pam2_pressure_reference", "pam1_pressure_feedforward",

@@ -10,6 +10,8 @@ from fmus.common.pam import TABLE3_COEFFICIENTS, dmsp_pressure_for_force, dmsp_s
 from fmus.pam_plant.antagonistic_arm import AntagonisticArm, null_pressure
 from fmus.pam_plant.spring_gear_arm import SpringGearArm
 
+pytestmark = pytest.mark.numerics
+
 P_ATM = 101325.0
 POLYTROPIC = 1.2
 NO_JOINT_FRICTION = {"joint1_viscous_friction": 0.0, "joint2_viscous_friction": 0.0,

@@ -7,6 +7,8 @@ import scipy.signal
 
 from fmus.common.rls import RecursiveLeastSquares
 
+pytestmark = pytest.mark.numerics
+
 LINK1_THETA = np.array([-1.9374, 0.9386, 1.5, -1.4873])  # seed 000 Table 1
 
 

@@ -14,6 +14,8 @@ from fmus.common.friction import smooth_friction
 from fmus.common.pam import dmsp_pressure_for_force, dmsp_static_force
 from fmus.pam_plant.spring_gear_arm import SpringGearArm
 
+pytestmark = pytest.mark.numerics
+
 ARM = SpringGearArm()
 PARAMS = ARM.parameters
 MECHANISM = ARM.kernel_vector[:sgk.MECHANISM_VECTOR_SIZE]

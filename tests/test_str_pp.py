@@ -23,6 +23,8 @@ from fmus.str_pp_controller.str_pp import (
 from orchestrator.metrics import overshoot_pct, rmse
 from fmus.signal_source.waveforms import Waveform
 
+pytestmark = pytest.mark.numerics
+
 TS = 0.01
 N_SAMPLES = 2000  # 20 s, models.md A.9
 TIME = np.arange(N_SAMPLES) * TS

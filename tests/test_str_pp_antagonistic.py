@@ -8,6 +8,8 @@ from orchestrator.cli import main
 from orchestrator.runner import run_system
 from orchestrator.system import load_scenario
 
+pytestmark = pytest.mark.numerics
+
 AMPLITUDE_DEG = {"joint1": 4.0, "joint2": 3.0}  # |reference| of the scenario's ramps
 JOINTS = ("joint1", "joint2")
 

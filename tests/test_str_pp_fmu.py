@@ -13,6 +13,8 @@ from orchestrator.runner import run_system
 from orchestrator.slave import SlaveError
 from orchestrator.system import load_scenario, parse_system
 
+pytestmark = pytest.mark.numerics
+
 DIAGNOSTICS = ("a1_estimate", "a2_estimate", "b1_estimate", "b2_estimate", "q0", "q2", "beta", "gamma",
                "prediction_error", "design_held", "prefilter_active")
 LINK2_PARAMETERS = dict(zip(("a1_initial", "a2_initial", "b1_initial", "b2_initial"), TABLE1_THETA["link2"]))

@@ -1,9 +1,20 @@
 """`pamcosim report strpp` end to end: the STR-PP runs (20 s each, run once for the
-module), the claims table, report.json, and the A.9 numbers against models.md."""
+module), the claims table, report.json, the A.9 numbers against models.md, and the README's
+table against the report.
+
+Plain RLS at lambda 0.75 (no trace bound) is chaotic: trace(P) reaches 1e11, so the last bit
+of one number, and with it the CPU's BLAS kernel (OPENBLAS_CORETYPE), decides its trajectory.
+Its numbers are tested only by the relations the paper claims, with thresholds at about a
+third of the worst case measured under the four OpenBLAS kernels and noise seeds 1-8
+(tests/kernel_matrix.sh runs these tests under each kernel). Every other number here is
+deterministic: the same to at least 4 digits under every kernel.
+"""
 import contextlib
 import copy
 import io
 import json
+import re
+from pathlib import Path
 
 import control
 import numpy as np
@@ -11,12 +22,18 @@ import pytest
 
 from fmus.pam_plant.link_model import link_transfer_function
 from orchestrator.cli import main
-from orchestrator.reports import REPORT_JSON, VERDICTS
+from orchestrator.commands.report import format_markdown
+from orchestrator.reports import REPORT_JSON, VERDICTS, seeded_run
 from orchestrator.reports import strpp
 from orchestrator.system import load_scenario
 
 # models.md 0.4 / A.9 verdicts: lambda 0.75 worse, 1 + j1 unstable, overshoot-free for link 2 only; and
 # models.md 0.3: 0.5 + j0.1 is extremely aggressive (here: a saturated limit cycle on the physical arm)
+pytestmark = pytest.mark.numerics
+
+#: noise seeds of the chaotic runs here (the README's figures use the report's default, 1-8)
+SEEDS = (1, 2, 3)
+
 MODELS_MD_VERDICTS = {"lambda": "confirmed", "poles_1j1": "confirmed", "link2_ramp": "confirmed",
                       "link1_ramp": "partly", "convergence": "confirmed", "link1_prefilter": "confirmed",
                       "physical_arm": "not confirmed"}
@@ -27,8 +44,10 @@ def report(fmu_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("report-strpp")
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
-        code = main(["report", "strpp", "--out", str(out), "--fmu-dir", str(fmu_dir), "--no-plots"])
-    summaries = {name: json.loads((out / name / "summary.json").read_text()) for name in strpp.RUNS}
+        code = main(["report", "strpp", "--out", str(out), "--fmu-dir", str(fmu_dir), "--no-plots",
+                     "--seeds", ",".join(map(str, SEEDS))])
+    names = list(strpp.RUNS) + [seeded_run(run, seed) for run in strpp.SEED_RUNS for seed in SEEDS]
+    summaries = {name: json.loads((out / name / "summary.json").read_text()) for name in names}
     return {"code": code, "printed": printed.getvalue(), "out": out, "summaries": summaries,
             "json": json.loads((out / REPORT_JSON).read_text())}
 
@@ -39,7 +58,8 @@ def claims_by_key(report):
 
 def test_report_runs_every_scenario_and_prints_each_claim_with_its_verdict(report):
     assert report["code"] == 0 and report["json"]["status"] == "completed"
-    assert all(report["summaries"][name]["status"] == "completed" for name in strpp.RUNS)
+    assert all(summary["status"] == "completed" for summary in report["summaries"].values())
+    assert report["json"]["seeds"] == list(SEEDS)
     printed = report["printed"]
     lines = printed.splitlines()
     assert lines[0] == strpp.TITLE
@@ -88,11 +108,13 @@ def test_verdicts_follow_their_criteria(report):
     assert strpp.link2_ramp(summaries).verdict == "not confirmed"
     summaries["strpp-cold-start"]["estimates"]["link2"]["settling_time_s"] = None  # never settled
     assert strpp.estimator_convergence(summaries).verdict == "partly"
-    forgetting = summaries["strpp-forgetting"]
-    for link in ("link1", "link2"):  # 0.75 as good as 0.99 in every number
-        for section, number in (("estimates", "parameter_rms_deviation"), ("saturation", "total_variation_V"),
-                                ("tracking", "rmse_deg")):
-            forgetting[section][f"{link}_lambda075"][number] = 0.5 * forgetting[section][f"{link}_lambda099"][number]
+    for seed in SEEDS:  # 0.75 as good as 0.99 in every number, for every seed
+        forgetting = summaries[seeded_run("strpp-forgetting", seed)]
+        for link in ("link1", "link2"):
+            for section, number in (("estimates", "parameter_rms_deviation"), ("saturation", "total_variation_V"),
+                                    ("tracking", "rmse_deg")):
+                forgetting[section][f"{link}_lambda075"][number] = \
+                    0.5 * forgetting[section][f"{link}_lambda099"][number]
     assert strpp.forgetting_factor(summaries).verdict == "not confirmed"
     poles = summaries["strpp-poles-1j1"]["saturation"]
     poles["link2_last_5s"]["saturated_fraction"] = 0.1  # link 2 settles
@@ -115,15 +137,15 @@ def test_poles_at_one_plus_j_one_keep_the_reference_out_of_the_control(report):
     assert np.ptp(ramp) == pytest.approx(1.0)  # the limit cycle swings between the limits
 
 
-# models.md A.9 columns (prototype study, other noise realisation): value, our scenario and entry, tolerance
+# models.md A.9 columns (prototype study, other noise realisation): value, our scenario and entry, tolerance.
+# Every entry is deterministic (the same to 4 digits under all four OpenBLAS kernels, seeds 1 and 2
+# measured); the chaotic lambda-0.75 plain-RLS column is tested by its relations below instead.
 A9_COLUMNS = [
     ("link1 ramp param RMS dev", 1.2e-4, ("strpp-link1", "estimates", "link1", "parameter_rms_deviation"), 0.2),
     ("link1 ramp + prefilter param RMS dev", 1.5e-4,
      ("strpp-link1", "estimates", "link1_prefilter", "parameter_rms_deviation"), 0.2),
     ("link1 ramp TV(u)", 98.0, ("strpp-link1", "saturation", "link1", "total_variation_V"), 0.05),
     ("link1 saw sat. frac.", 0.14, ("strpp-link1", "saturation", "link1_saw", "saturated_fraction"), 0.1),
-    ("link1 ramp lambda .75 param RMS dev", 1.23,
-     ("strpp-forgetting", "estimates", "link1_lambda075", "parameter_rms_deviation"), 0.3),
     ("link1 ramp lambda .75 + trace bound param RMS dev", 1.4e-3,
      ("strpp-forgetting", "estimates", "link1_lambda075_bounded", "parameter_rms_deviation"), 0.2),
     ("link1 ramp 1 + j1 sat. frac.", 0.66, ("strpp-poles-1j1", "saturation", "link1", "saturated_fraction"), 0.03),
@@ -140,6 +162,54 @@ A9_COLUMNS = [
 def test_a9_columns_match_models_md(report, row, models_md, where, relative):
     scenario, section, entry, number = where
     assert report["summaries"][scenario][section][entry][number] == pytest.approx(models_md, rel=relative)
+
+
+# Plain RLS at lambda 0.75 against 0.99 (the paper's Figs. 11-12 claim), on the scenario's noise seed 1.
+# Measured ratios 0.75 / 0.99 of the param RMS deviation: link 1 300-5100x, link 2 46-280x under the four
+# kernels at seed 1; the smallest lambda-0.75 deviation over seeds 1-8 and the kernels (link 1 0.0125,
+# link 2 0.040) would give 100x and 35x. Thresholds 30x / 10x, trace bound 3x / 10x (link 1 / 2; the
+# bound brings 0.75 to 1.34e-3 / 1.11e-3, deterministic).
+WANDER = {"link1": {"vs_099": 30.0, "vs_bounded": 3.0}, "link2": {"vs_099": 10.0, "vs_bounded": 10.0}}
+
+
+@pytest.mark.parametrize("link", ["link1", "link2"])
+def test_plain_rls_at_lambda_075_wanders_far_more_than_at_099_and_the_trace_bound_stops_it(report, link):
+    estimates = report["summaries"]["strpp-forgetting"]["estimates"]
+    plain, at_099, bounded = (estimates[f"{link}_lambda{name}"]["parameter_rms_deviation"]
+                              for name in ("075", "099", "075_bounded"))
+    assert plain >= WANDER[link]["vs_099"] * at_099, (plain, at_099)
+    assert plain >= WANDER[link]["vs_bounded"] * bounded, (plain, bounded)
+
+
+@pytest.mark.parametrize("link", ["link1", "link2"])
+def test_plain_rls_at_lambda_075_moves_the_valve_more_and_tracks_no_better(report, link):
+    # measured at seed 1 under the four kernels: TV(u) 118-133 vs 98.0 V (link 1), 10.1-13.0 vs 3.96 V
+    # (link 2); RMSE 0.767-0.821 vs 0.725 deg, 0.1897-0.191 vs 0.1852 deg
+    forgetting = report["summaries"]["strpp-forgetting"]
+    tv, rmse = ({lam: forgetting[section][f"{link}_lambda{lam}"][number] for lam in ("075", "099")}
+                for section, number in (("saturation", "total_variation_V"), ("tracking", "rmse_deg")))
+    assert tv["075"] > tv["099"]
+    assert rmse["075"] >= rmse["099"]
+
+
+def _markdown_rows(text: str) -> list[list[str]]:
+    """The cells of every row of the first Markdown table in `text` (header and rule left out)."""
+    rows = [line for line in text.splitlines() if line.startswith("| ")]
+    return [[cell.strip() for cell in re.split(r"(?<!\\)\|", row)[1:-1]] for row in rows[1:]]
+
+
+def test_readme_table_is_the_report_output(report):
+    # README.md quotes `pamcosim report strpp --markdown`; every cell but the chaotic one (a range over
+    # seeds 1-8 there, 1-3 here, and CPU-dependent) must be what the report prints today
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme.split("## STR-PP results (seed 000)", 1)[1].split("\n## ", 1)[0]
+    ours = _markdown_rows(format_markdown(report["json"]["claims"]))
+    quoted = _markdown_rows(section)
+    assert len(quoted) == len(ours)
+    for quoted_row, our_row in zip(quoted, ours):
+        assert [quoted_row[i] for i in (0, 1, 2, 4)] == [our_row[i] for i in (0, 1, 2, 4)]
+        # the chaotic cell: what it is and what it ranges over, then numbers this test does not pin
+        assert re.split(r"over |:", quoted_row[3])[0] == re.split(r"over |:", our_row[3])[0]
 
 
 def test_unknown_report_and_missing_fmus_give_clear_errors(tmp_path, capsys):

@@ -93,10 +93,13 @@ def apply_overrides(system, assignments, param_files) -> None:
 
 
 class ProgressBar:
-    """A one-line progress bar on stderr (shown by the master only for runs longer than 1 s)."""
+    """A one-line progress bar on stderr (shown by the master only for runs longer than 1 s).
 
-    def __init__(self, stream=sys.stderr, width=30):
-        self.stream, self.width, self.shown = stream, width, False
+    The stream defaults to the sys.stderr of the moment the bar is made, not of the import (a
+    stream replaced since, as pytest's capture does, may be closed)."""
+
+    def __init__(self, stream=None, width=30):
+        self.stream, self.width, self.shown = stream or sys.stderr, width, False
 
     def __call__(self, t, stop):
         done = min(1.0, t / stop) if stop > 0 else 1.0

@@ -3,6 +3,13 @@
 Each report module has ``RUNS`` (run name -> (scenario name, parameter overrides
 ``{"INSTANCE.PARAM": value}``)), ``TITLE``, and ``evaluate(summaries) -> list[Claim]``, a
 pure function of the runs' summaries by run name.
+
+A report may also name ``SEED_RUNS``: runs whose numbers are chaotic or set by one noise
+realisation (plain RLS at a small forgetting factor is: its covariance grows to 1e11, so the
+last bit of one number, and with it the CPU's BLAS kernel, decides the trajectory). Each of
+them runs again once per noise seed of ``SEEDS`` (every ``noise_seed``/``sensor_seed``
+parameter of the scenario set to the seed), as ``RUN@seedN``, and its claims give the range
+over the seeds instead of one machine's value.
 """
 from __future__ import annotations
 
@@ -19,6 +26,14 @@ VERDICTS = ("confirmed", "partly", "not confirmed")
 
 #: file name of the report inside its output folder
 REPORT_JSON = "report.json"
+
+#: the parameters a seeded run sets to its seed
+SEED_PARAMETERS = ("noise_seed", "sensor_seed")
+
+
+def seeded_run(run: str, seed: int) -> str:
+    """Name of the run `run` with every noise seed set to `seed`."""
+    return f"{run}@seed{seed}"
 
 
 @dataclass
@@ -37,13 +52,17 @@ class Claim:
         The numbers the paper or models.md A.9 gives for it (text; models.md figures are
         its prototype study, quoted for comparison, never used in the verdict).
     ours : str
-        Our numbers, formatted from `numbers`.
+        Our deterministic numbers (the same on every CPU, to the printed digits), formatted
+        from `numbers`.
     numbers : dict
         Our numbers by name, read from the scenarios' summary.json.
     criterion : str
         How the verdict follows from `numbers`.
     verdict : str
         One of `VERDICTS`.
+    spread : str
+        Our chaotic numbers, as ranges over noise seeds (or named as this machine's values),
+        empty if the claim has none.
     """
 
     key: str
@@ -54,6 +73,7 @@ class Claim:
     numbers: dict = field(default_factory=dict)
     criterion: str = ""
     verdict: str = ""
+    spread: str = ""
 
 
 def report_module(name: str):
@@ -62,9 +82,11 @@ def report_module(name: str):
     return importlib.import_module(REPORTS[name])
 
 
-def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True) -> dict:
-    """Run every entry of the report's ``RUNS`` into ``out_dir/<run>``, judge the claims and
-    write ``out_dir/report.json``; return its content.
+def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True, seeds=None) -> dict:
+    """Run every entry of the report's ``RUNS`` into ``out_dir/<run>``, and each of its
+    ``SEED_RUNS`` once per noise seed (`seeds`, default the report's ``SEEDS``) into
+    ``out_dir/<run>@seed<N>``, judge the claims and write ``out_dir/report.json``; return its
+    content.
 
     Claims are judged only if every run completed; otherwise ``claims`` is empty and
     ``status`` names the runs that did not.
@@ -75,11 +97,22 @@ def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True) ->
     module = report_module(name)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    seeds = tuple(getattr(module, "SEEDS", ()) if seeds is None else seeds)
+    jobs = [(run, scenario, overrides, None) for run, (scenario, overrides) in module.RUNS.items()]
+    jobs += [(seeded_run(run, seed), *module.RUNS[run], seed) for run in getattr(module, "SEED_RUNS", ())
+             for seed in seeds]
     summaries, runs = {}, {}
-    for run, (scenario, overrides) in module.RUNS.items():
+    for run, scenario, overrides, seed in jobs:
         system = load_scenario(scenario)
         for target, value in overrides.items():
             system.set_parameter(target, value)
+        if seed is not None:
+            overrides = dict(overrides)
+            for instance, component in system.components.items():
+                for parameter in SEED_PARAMETERS:
+                    if parameter in component.parameters:
+                        system.set_parameter(f"{instance}.{parameter}", seed)
+                        overrides[f"{instance}.{parameter}"] = seed
         result = run_system(system, out_dir / run, fmu_dir, plot=plot)
         summaries[run] = result.summary
         runs[run] = {"scenario": scenario, "overrides": dict(overrides), "status": result.summary["status"],
@@ -90,6 +123,7 @@ def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True) ->
         "report": name,
         "title": module.TITLE,
         "status": "completed" if not failed else f"not judged: {', '.join(failed)} did not complete",
+        "seeds": list(seeds),
         "scenarios": runs,
         "claims": [asdict(c) for c in claims],
     }

@@ -9,8 +9,9 @@ models.md A.9 quotes the prototype study's numbers for comparison.
 from __future__ import annotations
 
 import math
+import statistics
 
-from orchestrator.reports import Claim
+from orchestrator.reports import Claim, seeded_run
 
 TITLE = "seed 000 (Ahn & Anh 2007) self-tuning pole placement: claims against our co-simulation"
 
@@ -30,10 +31,14 @@ RUNS = {
     "strpp-cold-start": ("strpp-cold-start", {}),
 }
 
+#: runs whose numbers are chaotic (plain RLS at lambda 0.75), run again once per noise seed of SEEDS
+SEED_RUNS = ("strpp-forgetting",)
+SEEDS = tuple(range(1, 9))
+
 AMPLITUDE_DEG = 4.0  # reference amplitude of every scenario [deg]
 
 # Verdict thresholds, each stated in the claim's criterion.
-WANDER_RATIO = 10.0  # lambda 0.75 "worse": parameter RMS deviation at least 10x that at 0.99
+WANDER_RATIO = 10.0  # lambda 0.75 "worse": parameter RMS deviation at least 10x that at 0.99 (median over seeds)
 OVERSHOOT_FREE_PCT = 2.0  # overshoot during the first hold [%] (models.md A.9 link 2: 0.9 %)
 OFFSET_FREE_DEG = 0.01 * AMPLITUDE_DEG  # |mean error| over the last second of the hold [deg]
 LIMIT_CYCLE_SATURATED = 0.5  # share of samples at a voltage limit over the last 5 s [-]
@@ -76,31 +81,75 @@ def _tracking(summaries, scenario, key):
     return summaries[scenario]["tracking"][key]
 
 
+def _seeded(summaries, run) -> dict:
+    """seed -> summary of `run` for every ``run@seedN`` in `summaries`; {1: run} if there are none
+    (the scenarios' own noise seed is 1)."""
+    prefix = seeded_run(run, "")
+    seeded = {int(name[len(prefix):]): summary for name, summary in summaries.items() if name.startswith(prefix)}
+    return dict(sorted(seeded.items())) or {1: summaries[run]}
+
+
+def _range(values) -> str:
+    """``min-max (median m)`` of a chaotic number over seeds, or the one value."""
+    if len(values) == 1:
+        return _g(values[0])
+    return f"{_g(min(values))}-{_g(max(values))} (median {_g(statistics.median(values))})"
+
+
+def _seeds_text(seeds) -> str:
+    seeds = list(seeds)
+    consecutive = seeds == list(range(seeds[0], seeds[0] + len(seeds)))
+    return f"seed {seeds[0]}" if len(seeds) == 1 else (
+        f"noise seeds {seeds[0]}-{seeds[-1]}" if consecutive else f"noise seeds {', '.join(map(str, seeds))}")
+
+
 def forgetting_factor(summaries) -> Claim:
+    """lambda 0.99 against 0.75. Plain RLS at 0.75 is chaotic (its covariance reaches 1e11): its
+    numbers are judged and shown over the noise seeds of the ``strpp-forgetting@seedN`` runs,
+    the 0.99 and trace-bounded numbers of the scenario's own seed 1 are deterministic."""
     s = summaries["strpp-forgetting"]
-    numbers, checks, parts = {}, [], []
+    by_seed = _seeded(summaries, "strpp-forgetting")
+    numbers, checks, parts, spread = {"seeds": list(by_seed)}, [], [], []
     for link in ("link1", "link2"):
-        dev = {lam: s["estimates"][f"{link}_lambda{lam}"]["parameter_rms_deviation"] for lam in ("099", "075")}
-        tv = {lam: s["saturation"][f"{link}_lambda{lam}"]["total_variation_V"] for lam in ("099", "075")}
-        rmse = {lam: s["tracking"][f"{link}_lambda{lam}"]["rmse_deg"] for lam in ("099", "075")}
-        bounded = s["estimates"][f"{link}_lambda075_bounded"]["parameter_rms_deviation"]
-        numbers[link] = {"parameter_rms_deviation_099": dev["099"], "parameter_rms_deviation_075": dev["075"],
-                         "parameter_rms_deviation_075_trace_bound_1e3": bounded,
-                         "total_variation_V_099": tv["099"], "total_variation_V_075": tv["075"],
-                         "rmse_deg_099": rmse["099"], "rmse_deg_075": rmse["075"]}
-        checks += [dev["075"] >= WANDER_RATIO * dev["099"], tv["075"] > tv["099"], rmse["075"] >= rmse["099"]]
-        parts.append(f"{link[:4]} {link[4]}: param RMS dev {_g(dev['099'])} vs {_g(dev['075'])}, TV(u) "
-                     f"{_g(tv['099'])} vs {_g(tv['075'])} V, RMSE {_g(rmse['099'])} vs {_g(rmse['075'])} deg")
-    bounds = ", ".join(_g(numbers[link]["parameter_rms_deviation_075_trace_bound_1e3"]) for link in ("link1", "link2"))
+        def at(summary, section, lam, number):
+            return summary[section][f"{link}_lambda{lam}"][number]
+
+        per_seed = {name: {lam: [at(summary, section, lam, number) for summary in by_seed.values()]
+                           for lam in ("099", "075")}
+                    for name, section, number in (("dev", "estimates", "parameter_rms_deviation"),
+                                                  ("tv", "saturation", "total_variation_V"),
+                                                  ("rmse", "tracking", "rmse_deg"))}
+        ratios = {name: [b / a for a, b in zip(values["099"], values["075"])] for name, values in per_seed.items()}
+        medians = {name: statistics.median(values) for name, values in ratios.items()}
+        numbers[link] = {
+            "parameter_rms_deviation_099": at(s, "estimates", "099", "parameter_rms_deviation"),
+            "parameter_rms_deviation_075_trace_bound_1e3":
+                s["estimates"][f"{link}_lambda075_bounded"]["parameter_rms_deviation"],
+            "total_variation_V_099": at(s, "saturation", "099", "total_variation_V"),
+            "rmse_deg_099": at(s, "tracking", "099", "rmse_deg"),
+            "by_seed": {"parameter_rms_deviation_099": per_seed["dev"]["099"],
+                        "parameter_rms_deviation_075": per_seed["dev"]["075"],
+                        "total_variation_V_099": per_seed["tv"]["099"], "total_variation_V_075": per_seed["tv"]["075"],
+                        "rmse_deg_099": per_seed["rmse"]["099"], "rmse_deg_075": per_seed["rmse"]["075"]},
+            "median_ratio_075_to_099": medians}
+        checks += [medians["dev"] >= WANDER_RATIO, medians["tv"] > 1.0, medians["rmse"] >= 1.0]
+        n = numbers[link]
+        parts.append(f"{link[:4]} {link[4]}: at 0.99 param RMS dev {_g(n['parameter_rms_deviation_099'])}, TV(u) "
+                     f"{_g(n['total_variation_V_099'])} V, RMSE {_g(n['rmse_deg_099'])} deg; at 0.75 with our trace "
+                     f"bound 1e3 param RMS dev {_g(n['parameter_rms_deviation_075_trace_bound_1e3'])}")
+        spread.append(f"{link[:4]} {link[4]}: param RMS dev {_range(per_seed['dev']['075'])}, "
+                      f"{_range(ratios['dev'])}x that at 0.99; TV(u) {_range(per_seed['tv']['075'])} V, "
+                      f"{_range(ratios['tv'])}x; RMSE {_range(ratios['rmse'])}x")
     return Claim(
         "lambda", "lambda = 0.99 is better than 0.75 (ramp)", "seed 000 Sec. VI, Figs. 11-12",
         "figures only; models.md A.9 (0.99 vs 0.75): link 1 param RMS dev 1.2e-4 vs 1.23, TV(u) 98 vs 122 V, "
         "RMSE 0.722 vs 0.764 deg; link 2 1.2e-3 vs 8.2e-2, 4.0 vs 13.9 V, 0.188 vs 0.192 deg",
-        "; ".join(parts) + f" (plain RLS); 0.75 with our trace bound 1e3: param RMS dev {bounds} (link 1, 2)",
+        "; ".join(parts),
         numbers,
-        f"per link, plain RLS: param RMS dev at 0.75 >= {WANDER_RATIO:g}x that at 0.99, larger TV(u), RMSE not "
-        "lower; all: confirmed, some: partly, none: not confirmed",
-        _verdict(checks))
+        f"per link, plain RLS, medians over the {_seeds_text(by_seed)} of the 0.75 / 0.99 ratios: param RMS dev >= "
+        f"{WANDER_RATIO:g}, TV(u) > 1, RMSE >= 1; all: confirmed, some: partly, none: not confirmed",
+        _verdict(checks),
+        f"plain RLS at 0.75 (chaotic), over {_seeds_text(by_seed)}: " + "; ".join(spread))
 
 
 def poles_1j1(summaries) -> Claim:
@@ -251,9 +300,11 @@ def physical_arm(summaries) -> Claim:
         "physical_arm", "the standard design (19), 0.5 + j0.1, gives overshoot-free, offset-free tracking "
         "on the 2-axis PAM arm", "seed 000 Sec. VI, experiments",
         "figures only (real rig); models.md has no STR-PP run on the physical model B",
-        "our P-cal arm model, joint 1 ramp 4 deg, joint 2 -3 deg; with (19): " + _arm_text(paper)
-        + "; with 0.85 + j0.05 (our scenario): " + _arm_text(ours),
+        "our P-cal arm model, joint 1 ramp 4 deg, joint 2 -3 deg; with 0.85 + j0.05 (our scenario): "
+        + _arm_text(ours),
         {"paper_poles": paper, "alpha_085_omega_005": ours},
         f"with (19), per joint: stable (<= {STABLE_SATURATED:g} of the last 5 s at a limit), and then OS <= "
         f"{OVERSHOOT_FREE_PCT:g} % and |offset| <= {OFFSET_FREE_DEG:g} deg",
-        _verdict(checks))
+        _verdict(checks),
+        "with (19) a saturated limit cycle (chaotic, no noise: its numbers depend on the CPU's BLAS kernel; this "
+        "machine's: " + _arm_text(paper) + ")")
