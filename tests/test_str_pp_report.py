@@ -214,8 +214,8 @@ def test_readme_table_is_the_report_output(report):
 
 def test_unknown_report_and_missing_fmus_give_clear_errors(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
-        main(["report", "pdff"])
-    assert exit_info.value.code == 2 and "invalid choice: 'pdff'" in capsys.readouterr().err
+        main(["report", "nosuch"])
+    assert exit_info.value.code == 2 and "invalid choice: 'nosuch'" in capsys.readouterr().err
     code = main(["report", "strpp", "--out", str(tmp_path), "--fmu-dir", str(tmp_path / "none")])
     err = capsys.readouterr().err
     assert code == 2 and "FMU not found" in err and "pamcosim build" in err

@@ -21,7 +21,7 @@ COLUMNS = (("claim", 30), ("paper / models.md", 34), ("ours", 46), ("verdict", 1
 def add_parser(sub):
     from orchestrator.reports import REPORTS
 
-    p = sub.add_parser("report", help="run a report's scenarios and judge the paper's claims (strpp)")
+    p = sub.add_parser("report", help="run a report's scenarios and judge the paper's claims (strpp, pdff)")
     p.add_argument("name", choices=sorted(REPORTS), help="which report")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/report-NAME)")
     p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")
@@ -49,14 +49,16 @@ def _seeds(text: str) -> tuple[int, ...]:
 
 
 def format_markdown(claims: list[dict]) -> str:
-    """The claims as a Markdown table: claim | paper / models.md | ours | chaotic | verdict."""
+    """The claims as a Markdown table: claim | paper / models.md | ours | chaotic (only if a claim has
+    chaotic numbers) | verdict."""
     def cell(text):
         return text.replace("|", "\\|") or "-"
 
-    lines = ["| claim | paper / models.md A.9 | ours (deterministic) | ours, chaotic (range) | verdict |",
-             "|---|---|---|---|---|"]
+    chaotic = any(c.get("spread") for c in claims)
+    lines = ["| claim | paper / models.md | ours (deterministic) | " + ("ours, chaotic (range) | " if chaotic else "")
+             + "verdict |", "|---|---|---|---|" + ("---|" if chaotic else "")]
     lines += [f"| {cell(c['claim'])} ({cell(c['source'])}) | {cell(c['paper'])} | {cell(c['ours'])} | "
-              f"{cell(c.get('spread', ''))} | {c['verdict']} |" for c in claims]
+              + (f"{cell(c.get('spread', ''))} | " if chaotic else "") + f"{c['verdict']} |" for c in claims]
     return "\n".join(lines) + "\n"
 
 

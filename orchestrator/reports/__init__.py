@@ -2,7 +2,8 @@
 
 Each report module has ``RUNS`` (run name -> (scenario name, parameter overrides
 ``{"INSTANCE.PARAM": value}``)), ``TITLE``, and ``evaluate(summaries) -> list[Claim]``, a
-pure function of the runs' summaries by run name.
+pure function of the runs' summaries by run name. A module may add ``derive(run, run_dir) ->
+dict``, numbers computed from a run's results.csv, found under the summary's ``derived``.
 
 A report may also name ``SEED_RUNS``: runs whose numbers are chaotic or set by one noise
 realisation (plain RLS at a small forgetting factor is: its covariance grows to 1e11, so the
@@ -19,7 +20,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 #: report name -> module under orchestrator.reports
-REPORTS = {"strpp": "orchestrator.reports.strpp"}
+REPORTS = {"strpp": "orchestrator.reports.strpp", "pdff": "orchestrator.reports.pdff"}
 
 #: the verdicts a claim can get
 VERDICTS = ("confirmed", "partly", "not confirmed")
@@ -115,6 +116,9 @@ def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True, se
                         overrides[f"{instance}.{parameter}"] = seed
         result = run_system(system, out_dir / run, fmu_dir, plot=plot)
         summaries[run] = result.summary
+        if hasattr(module, "derive") and result.summary["status"] == "completed":
+            # numbers a report computes from the run's results.csv, beside its summary
+            summaries[run] = result.summary | {"derived": module.derive(run, out_dir / run)}
         runs[run] = {"scenario": scenario, "overrides": dict(overrides), "status": result.summary["status"],
                      "summary": str(out_dir / run / "summary.json")}
     failed = [s for s, run in runs.items() if run["status"] != "completed"]
