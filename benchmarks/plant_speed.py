@@ -19,6 +19,12 @@ A cold real-time factor counts everything from the first import of the plant mod
 set + step + get cost per pythonfmu FMU quoted in design/TOOLCHAIN.md (not measured
 here), to estimate a three-FMU co-simulation.
 
+Side by side with them, the plant's flagship co-simulation through FMI (``pamcosim run
+open-loop-antagonistic`` / ``pdff-spring-gear``, built FMUs in build/fmus, its summary's
+``real_time_factor``), and the ratios ``*_over_warm``: how many times the wall time of the
+warm core alone each condition takes. Real-time factors depend on the machine and its load
+(the first lines name the machine); the ratios much less.
+
 Run: ``PYTHONPATH=. python benchmarks/plant_speed.py``; prints ``name = value`` lines.
 """
 from __future__ import annotations
@@ -102,7 +108,32 @@ def _run_fresh(plant: str, cache: Path, workdir: Path) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+#: plant -> its flagship scenario
+FLAGSHIP = {"antagonistic": "open-loop-antagonistic", "spring_gear": "pdff-spring-gear"}
+
+
+def machine() -> str:
+    """The CPU model and core count, from /proc/cpuinfo (Linux) or platform."""
+    import platform
+
+    try:
+        cpuinfo = Path("/proc/cpuinfo").read_text()
+        model = next(line.split(":", 1)[1].strip() for line in cpuinfo.splitlines() if line.startswith("model name"))
+    except (OSError, StopIteration):
+        model = platform.processor() or platform.machine()
+    return f"{model}, {os.cpu_count()} cores"
+
+
+def _flagship_rtf(plant: str, workdir: Path) -> float:
+    out = Path(tempfile.mkdtemp(dir=workdir))
+    subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", FLAGSHIP[plant], "--no-plots", "--out", str(out),
+                    "--fmu-dir", str(REPO / "build" / "fmus")], cwd=REPO, capture_output=True, text=True, check=True)
+    return json.loads((out / "summary.json").read_text())["real_time_factor"]
+
+
 def main() -> None:
+    print(f"machine = {machine()}")
+    print(f"load_average_1min = {os.getloadavg()[0]:.1f}")
     print(f"python = {sys.version.split()[0]}")
     with tempfile.TemporaryDirectory() as workdir:
         work = Path(workdir)
@@ -121,6 +152,11 @@ def main() -> None:
             print(f"{plant}_projected_rtf_with_3_fmus = {SCENARIO_SECONDS / (cached['warm'] + fmu_overhead):.1f}")
             print(f"{plant}_projected_cold_cached_rtf_with_3_fmus = "
                   f"{SCENARIO_SECONDS / (cached['cold'] + fmu_overhead):.1f}")
+            flagship = _flagship_rtf(plant, work)
+            print(f"{plant}_flagship_rtf = {flagship:.1f}")
+            print(f"{plant}_cold_compile_over_warm = {compiling['cold'] / cached['warm']:.1f}")
+            print(f"{plant}_cold_cached_over_warm = {cached['cold'] / cached['warm']:.1f}")
+            print(f"{plant}_flagship_over_warm = {SCENARIO_SECONDS / flagship / cached['warm']:.2f}")
 
 
 if __name__ == "__main__":

@@ -351,7 +351,11 @@ def test_small_forgetting_factor_makes_the_estimates_wander():
     for forgetting_factor, trace_bound in [(0.99, math.inf), (0.75, math.inf), (0.75, 1e3)]:
         _, run = closed_loop("link1", forgetting_factor=forgetting_factor, trace_bound=trace_bound)
         wander[forgetting_factor, trace_bound] = run.parameter_rms_deviation(true_theta)
-    # models.md A.9: 1.2e-4 (0.99) against 1.23 (0.75, plain RLS); trace bounding: 1.4e-3
+    # models.md A.9: 1.2e-4 (0.99) against 1.23 (0.75, plain RLS); trace bounding: 1.4e-3.
+    # Plain RLS at 0.75 is chaotic (its value depends on the CPU's BLAS kernel), 0.99 and the bounded
+    # run are not (the same to 1e-8 under every kernel). Measured at seed 1 under the four OpenBLAS
+    # kernels: ratio 675-3637x, bound cut 62-333x; the smallest 0.75 wander over seeds 0-9 and the
+    # kernels (0.040) would still give 330x and 30x. Thresholds at about a third of those.
     assert wander[0.75, math.inf] > 100.0 * wander[0.99, math.inf]
     assert wander[0.75, 1e3] < 0.1 * wander[0.75, math.inf]
 
