@@ -7,7 +7,7 @@
 #   tests/kernel_matrix.sh                  # all four kernels
 #   tests/kernel_matrix.sh Nehalem          # some of them
 #   tests/kernel_matrix.sh -- -k report     # extra pytest arguments after --
-#   REPORT=1 tests/kernel_matrix.sh         # also `pamcosim report strpp --markdown` per kernel into
+#   REPORT=1 tests/kernel_matrix.sh         # also `pamcosim report strpp --markdown --seeds 1` per kernel into
 #                                           # runs/kernel-matrix/KERNEL/ (the README's chaotic ranges)
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -31,7 +31,8 @@ print("   OpenBLAS reports its core as:", lib.scipy_openblas_get_corename64_().d
         failed+=("$kernel")
     fi
     if [ -n "${REPORT:-}" ]; then
-        OPENBLAS_CORETYPE=$kernel .venv/bin/pamcosim report strpp --no-plots --markdown \
+        mkdir -p runs/kernel-matrix
+        OPENBLAS_CORETYPE=$kernel .venv/bin/pamcosim report strpp --no-plots --markdown --seeds 1 \
             --out "runs/kernel-matrix/$kernel" > "runs/kernel-matrix/$kernel.md" || failed+=("$kernel report")
         echo "   report: runs/kernel-matrix/$kernel.md"
     fi

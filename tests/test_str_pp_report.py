@@ -182,14 +182,16 @@ def test_plain_rls_at_lambda_075_wanders_far_more_than_at_099_and_the_trace_boun
 
 
 @pytest.mark.parametrize("link", ["link1", "link2"])
-def test_plain_rls_at_lambda_075_moves_the_valve_more_and_tracks_no_better(report, link):
-    # measured at seed 1 under the four kernels: TV(u) 118-133 vs 98.0 V (link 1), 10.1-13.0 vs 3.96 V
-    # (link 2); RMSE 0.767-0.821 vs 0.725 deg, 0.1897-0.191 vs 0.1852 deg
+def test_plain_rls_at_lambda_075_tracks_no_better_and_moves_link_2s_valve_more(report, link):
+    # measured ratios 0.75 / 0.99 over seeds 1-8 and the four kernels: RMSE 1.04-1.28 (link 1), 1.005-1.16
+    # (link 2), never below 1; TV(u) 1.01-2.1 (link 1: the 98 V chatter of its ill-conditioned design
+    # dominates both), 2.0-3.6 (link 2)
     forgetting = report["summaries"]["strpp-forgetting"]
     tv, rmse = ({lam: forgetting[section][f"{link}_lambda{lam}"][number] for lam in ("075", "099")}
                 for section, number in (("saturation", "total_variation_V"), ("tracking", "rmse_deg")))
-    assert tv["075"] > tv["099"]
-    assert rmse["075"] >= rmse["099"]
+    assert rmse["075"] >= 0.98 * rmse["099"]
+    if link == "link2":
+        assert tv["075"] >= 1.5 * tv["099"]
 
 
 def _markdown_rows(text: str) -> list[list[str]]:
