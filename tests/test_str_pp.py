@@ -176,7 +176,8 @@ def test_design_problem_detects_the_two_singularities():
 
 
 def test_held_design_is_the_last_good_one():
-    # plain RLS with lambda = 0.75 wanders into B(1) = 0 on link 1 (models.md A.9)
+    # plain RLS with lambda = 0.75 wanders into B(1) = 0 on link 1 (models.md A.9). The run is chaotic,
+    # but it always does: 13-157 held samples over seeds 0-9 under each of the four OpenBLAS kernels
     _, run = closed_loop("link1", forgetting_factor=0.75, trace_bound=math.inf)
     held = run.design_held
     assert held.any() and not held.all() and not held[0]

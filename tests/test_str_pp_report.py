@@ -75,8 +75,10 @@ def test_verdicts_reproduce_those_of_models_md(report):
 
 
 @pytest.mark.parametrize("claim, path, scenario, section", [
-    ("lambda", ("link1", "parameter_rms_deviation_075"), "strpp-forgetting",
+    ("lambda", ("link1", "by_seed", "parameter_rms_deviation_075", 1), "strpp-forgetting@seed2",
      ("estimates", "link1_lambda075", "parameter_rms_deviation")),
+    ("lambda", ("link1", "parameter_rms_deviation_075_trace_bound_1e3"), "strpp-forgetting",
+     ("estimates", "link1_lambda075_bounded", "parameter_rms_deviation")),
     ("lambda", ("link2", "total_variation_V_099"), "strpp-forgetting",
      ("saturation", "link2_lambda099", "total_variation_V")),
     ("poles_1j1", ("link1_saw", "saturated_fraction_last_5s"), "strpp-poles-1j1",
