@@ -168,7 +168,7 @@ def test_a9_columns_match_models_md(report, row, models_md, where, relative):
 
 # Plain RLS at lambda 0.75 against 0.99 (the paper's Figs. 11-12 claim), on the scenario's noise seed 1.
 # Measured ratios 0.75 / 0.99 of the param RMS deviation: link 1 300-5100x, link 2 46-280x under the four
-# kernels at seed 1; the smallest lambda-0.75 deviation over seeds 1-8 and the kernels (29 runs: link 1
+# kernels at seed 1; the smallest lambda-0.75 deviation over seeds 1-8 and the kernels (32 runs: link 1
 # 0.0125, link 2 0.026) would give 100x and 23x, and 9.4x and 24x the trace-bounded run. Thresholds
 # 30x / 10x, trace bound 3x / 10x (link 1 / 2; the bound brings 0.75 to 1.34e-3 / 1.11e-3, and 0.99
 # gives 1.22e-4 / 1.15e-3, both the same to 1e-8 under every kernel).
@@ -186,8 +186,8 @@ def test_plain_rls_at_lambda_075_wanders_far_more_than_at_099_and_the_trace_boun
 
 @pytest.mark.parametrize("link", ["link1", "link2"])
 def test_plain_rls_at_lambda_075_tracks_no_better_and_moves_link_2s_valve_more(report, link):
-    # measured ratios 0.75 / 0.99 over seeds 1-8 and the four kernels (29 runs): RMSE 1.04-1.28 (link 1),
-    # 1.005-1.16 (link 2), never below 1; TV(u) 1.01-2.1 (link 1: the 98 V chatter of its ill-conditioned
+    # measured ratios 0.75 / 0.99 over seeds 1-8 and the four kernels (32 runs): RMSE 1.03-1.28 (link 1),
+    # 1.005-1.16 (link 2), never below 1; TV(u) 0.98-2.1 (link 1: the 98 V chatter of its ill-conditioned
     # design dominates both), 2.0-5.4 (link 2)
     forgetting = report["summaries"]["strpp-forgetting"]
     tv, rmse = ({lam: forgetting[section][f"{link}_lambda{lam}"][number] for lam in ("075", "099")}
