@@ -23,9 +23,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from orchestrator.hil.rig_emulator import load_plant
+from orchestrator.cosim.pacing import RealTimePacer, use_realtime_scheduling
+from orchestrator.hil.rig import load_plant
 from orchestrator.hil.slave import HilLinkError, HilSlave
-from orchestrator.realtime import RealTimePacer, use_realtime_scheduling
 
 REPO = Path(__file__).resolve().parents[1]
 

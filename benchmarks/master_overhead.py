@@ -22,11 +22,11 @@ from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 
 from fmus.catalog import CATALOG, FmuSource  # noqa: E402
-from orchestrator.fmu_build import build_all  # noqa: E402
-from orchestrator.recorder import Recorder  # noqa: E402
-from orchestrator.master import Master  # noqa: E402
-from orchestrator.runner import make_fmu_slaves, recorded_references  # noqa: E402
-from orchestrator.system import parse_system  # noqa: E402
+from orchestrator.cosim.master import Master  # noqa: E402
+from orchestrator.cosim.recorder import Recorder  # noqa: E402
+from orchestrator.cosim.runner import make_fmu_slaves, recorded_references  # noqa: E402
+from orchestrator.cosim.system import parse_system  # noqa: E402
+from orchestrator.interop.fmu_build import build_all  # noqa: E402
 
 STEP = 0.01
 CONTROLLER = FmuSource("PControllerTest", str(ROOT / "tests" / "fmus" / "p_controller_test_fmu.py"))

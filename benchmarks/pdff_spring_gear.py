@@ -20,9 +20,9 @@ sys.path.insert(0, str(ROOT))
 
 from fmus.pam_plant.spring_gear_arm import SpringGearArm  # noqa: E402
 from fmus.pd_ff_pwm.cascade import PdFfPwmController  # noqa: E402
-from orchestrator.fmu_build import build_all  # noqa: E402
-from orchestrator.runner import run_system  # noqa: E402
-from orchestrator.system import load_scenario  # noqa: E402
+from orchestrator.cosim.runner import run_system  # noqa: E402
+from orchestrator.cosim.system import load_scenario  # noqa: E402
+from orchestrator.interop.fmu_build import build_all  # noqa: E402
 
 N_STEPS = 4000  # 20 s at 5 ms
 

@@ -21,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from orchestrator.fmu_build import build_all  # noqa: E402
+from orchestrator.interop.fmu_build import build_all  # noqa: E402
 from orchestrator.sweep.driver import run_sweep  # noqa: E402
 from orchestrator.sweep.spec import SweepSpec, parse_grid_axis  # noqa: E402
 

@@ -1,7 +1,7 @@
 """Every FMU pam-cosim builds: model name -> wrapper script and the core packages it bundles.
 
 Adding an FMU = one entry here. Each FMU bundles `fmus/__init__.py`, `fmus/fmu_base.py`,
-`fmus/common/` and the packages listed by every entry (see `orchestrator.fmu_build.stage_package`:
+`fmus/common/` and the packages listed by every entry (see `orchestrator.interop.fmu_build.stage_package`:
 the first pam-cosim FMU a process loads provides `fmus` to all), so it runs from its own
 resources folder.
 Wrapper script names must be unique (all pythonfmu FMUs share one interpreter).

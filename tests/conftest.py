@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from fmus.catalog import CATALOG, FmuSource
-from orchestrator.fmu_build import build_all
+from orchestrator.interop.fmu_build import build_all
 from tests.realtime_support import PACED_PRIORITY, RIG_PRIORITY
 
 TESTS = Path(__file__).resolve().parent

@@ -15,7 +15,7 @@ START_OUTPUT = 1.0
 
 
 class FirstOrderPlant:
-    """Two first-order lags; satisfies `orchestrator.hil.rig_emulator.PlantAdapter`."""
+    """Two first-order lags; satisfies `orchestrator.hil.rig.PlantAdapter`."""
 
     schema = Schema.from_names(
         inputs=[("u1", "V"), ("u2", "V")],

@@ -7,7 +7,7 @@ stall limit, the rig's watchdog). A real-time policy, which a HIL user is told t
 """
 from __future__ import annotations
 
-from orchestrator.realtime import RealTimeSchedulingRefused, realtime_scheduling
+from orchestrator.cosim.pacing import RealTimeSchedulingRefused, realtime_scheduling
 
 #: SCHED_FIFO priority of the tests' real-time master loops (below the kernel's threaded IRQs at 50)
 RT_PRIORITY = 20

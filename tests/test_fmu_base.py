@@ -8,9 +8,9 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from fmus.catalog import FmuSource
-from orchestrator.fmu_build import build_all, check_unique_scripts
-from orchestrator.fmu_slave import FmuSlave
-from orchestrator.slave import SlaveError
+from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.slave import SlaveError
+from orchestrator.interop.fmu_build import build_all, check_unique_scripts
 
 
 def model_description(path):

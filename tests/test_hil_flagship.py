@@ -10,7 +10,7 @@ import tomllib
 
 import pytest
 
-from orchestrator.system import scenario_path
+from orchestrator.cosim.system import scenario_path
 
 
 def plant_settings():

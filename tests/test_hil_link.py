@@ -21,11 +21,11 @@ import pytest
 import numpy as np
 
 from fmus.pam_plant.link_model import LinkModel, LinkModelParameters
+from orchestrator.cosim.pacing import RealTimePacer, realtime_scheduling
+from orchestrator.cosim.slave import SlaveError
 from orchestrator.hil.plant_adapters import LinkModelAdapter
 from orchestrator.hil.schema import Schema
 from orchestrator.hil.slave import HilLinkError, HilSlave
-from orchestrator.realtime import RealTimePacer, realtime_scheduling
-from orchestrator.slave import SlaveError
 from tests.hil_stand_in_plant import START_OUTPUT, TIME_CONSTANT_S, FirstOrderPlant
 from tests.realtime_support import PACED_PRIORITY
 

@@ -33,7 +33,7 @@ from orchestrator.hil.protocol import (
     encode_message,
 )
 from orchestrator.hil.schema import Schema
-from orchestrator.slave import Signal
+from orchestrator.signals import Signal
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "hil-protocol.md"
 

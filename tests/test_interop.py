@@ -14,12 +14,12 @@ import pytest
 from fmpy import extract, read_model_description
 
 import fmpy
-from orchestrator.archive import UnsafeArchiveError, check_archive
-from orchestrator.fmu_slave import FmuSlave
-from orchestrator.master import common_step
-from orchestrator.runner import run_system
-from orchestrator.ssp import export_ssp, read_ssp, remove_extraction, validate_ssp
-from orchestrator.system import load_scenario, scenario_names
+from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.master import common_step
+from orchestrator.cosim.runner import run_system
+from orchestrator.cosim.system import load_scenario, scenario_names
+from orchestrator.fmi.archive import UnsafeArchiveError, check_archive
+from orchestrator.interop.ssp import export_ssp, read_ssp, remove_extraction, validate_ssp
 
 HERE = Path(__file__).resolve().parent
 
@@ -54,7 +54,7 @@ def test_ssp_export_is_valid_and_runs_back_identically(fmu_dir, tmp_path, name):
 @pytest.mark.parametrize("name", closed_loop_scenarios())
 def test_libcosim_matches_our_jacobi_master(fmu_dir, name):
     pytest.importorskip("libcosimpy")
-    from orchestrator.crosscheck import crosscheck
+    from orchestrator.interop.crosscheck import crosscheck
 
     system = load_scenario(name)
     report = crosscheck(system, fmu_dir, stop_time=5.0)

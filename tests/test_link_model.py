@@ -10,8 +10,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
 from fmus.pam_plant.link_model import LinkModel, LinkModelParameters, link_transfer_function
-from orchestrator.fmu_slave import FmuSlave
-from orchestrator.slave import SlaveError
+from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.slave import SlaveError
 from fmus.signal_source.waveforms import maximum_length_sequence
 
 # seed 000 Table 1: a1, a2, b1, b2 per link

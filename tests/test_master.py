@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from fmus.pam_plant.link_model import link_transfer_function
-from orchestrator.runner import run_system
-from orchestrator.system import ScenarioError, parse_system
+from orchestrator.cosim.runner import run_system
+from orchestrator.cosim.system import ScenarioError, parse_system
 
 KP, REF = 2.0, 0.05  # V/rad, rad
 

@@ -1,8 +1,8 @@
-"""Metrics of summary.json (orchestrator/metrics.py), each against a closed form."""
+"""Metrics of summary.json (orchestrator/cosim/metrics.py), each against a closed form."""
 import numpy as np
 import pytest
 
-from orchestrator.metrics import (
+from orchestrator.cosim.metrics import (
     max_abs_error,
     max_abs_parameter_deviation,
     mean_error,

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.runner import run_system
-from orchestrator.ssp import export_ssp, read_ssp, remove_extraction, validate_ssp
-from orchestrator.system import ScenarioError, load_scenario, parse_system
+from orchestrator.cosim.runner import run_system
+from orchestrator.cosim.system import ScenarioError, load_scenario, parse_system
+from orchestrator.interop.ssp import export_ssp, read_ssp, remove_extraction, validate_ssp
 
 THETA = [-1.9, 0.9, -0.97, 1.02]
 AMPLITUDES = [0.1, 0.2, 0.3, 0.4]

@@ -9,11 +9,11 @@ import sys
 
 import pytest
 
-from orchestrator.fmu_slave import FmuSlave
+from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.pacing import RealTimeSchedulingRefused, realtime_scheduling
+from orchestrator.cosim.runner import make_fmu_slaves, run_system
+from orchestrator.cosim.system import load_scenario
 from orchestrator.identification.experiment import experiment_system
-from orchestrator.realtime import RealTimeSchedulingRefused, realtime_scheduling
-from orchestrator.runner import make_fmu_slaves, run_system
-from orchestrator.system import load_scenario
 
 
 def fifo_permitted(rt_priority_args) -> None:

@@ -6,10 +6,10 @@ import pytest
 from fmpy import read_model_description
 
 from fmus.pd_ff_pwm.cascade import PdFfPwmController
-from orchestrator.fmu_slave import FmuSlave
-from orchestrator.runner import run_system
-from orchestrator.slave import SlaveError
-from orchestrator.system import load_scenario
+from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.runner import run_system
+from orchestrator.cosim.slave import SlaveError
+from orchestrator.cosim.system import load_scenario
 
 MEASUREMENTS = ["joint1_angle", "joint2_angle", "pam1_pressure", "pam2_pressure"]
 OUTPUTS = ["pam1_inlet_duty", "pam1_exhaust_duty", "pam2_inlet_duty", "pam2_exhaust_duty",

@@ -12,10 +12,10 @@ from fmpy.fmi2 import FMU2Slave
 from fmus.pam_plant.antagonistic_arm import AntagonisticArm
 from fmus.pam_plant.spring_gear_arm import SpringGearArm
 from fmus.signal_source.waveforms import maximum_length_sequence
-from orchestrator.fmu_slave import FmuSlave
-from orchestrator.runner import run_system
-from orchestrator.slave import SlaveError
-from orchestrator.system import load_scenario
+from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.runner import run_system
+from orchestrator.cosim.slave import SlaveError
+from orchestrator.cosim.system import load_scenario
 
 # docs/signals.md
 SIGNALS = {

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from orchestrator.realtime import RealTimePacer
+from orchestrator.cosim.pacing import RealTimePacer
 
 TICK = 1e-6  # the scripted clock advances this much per reading [s]
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fmus.pam_plant.sensors import Sensors
-from orchestrator.hil.rig_emulator import load_plant
+from orchestrator.hil.rig import load_plant
 
 NAMES = ("joint1_angle", "joint2_angle", "joint1_velocity", "joint2_velocity", "pam1_pressure", "pam2_pressure")
 TRUE = np.array([2.1467549799530254, -0.3, 0.25, -0.125, 1.9172e5, 4.4e5])

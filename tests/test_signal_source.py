@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from fmus.signal_source.waveforms import Waveform, maximum_length_sequence
-from orchestrator.fmu_slave import FmuSlave
-from orchestrator.slave import SlaveError
+from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.slave import SlaveError
 
 
 def values(w, times):

@@ -20,7 +20,7 @@ from fmus.str_pp_controller.str_pp import (
     pole_placement_rhs,
     solve_pole_placement,
 )
-from orchestrator.metrics import overshoot_pct, rmse
+from orchestrator.cosim.metrics import overshoot_pct, rmse
 from fmus.signal_source.waveforms import Waveform
 
 TS = 0.01

@@ -5,8 +5,8 @@ import tomllib
 import pytest
 
 from orchestrator.cli import main
-from orchestrator.runner import run_system
-from orchestrator.system import load_scenario
+from orchestrator.cosim.runner import run_system
+from orchestrator.cosim.system import load_scenario
 
 AMPLITUDE_DEG = {"joint1": 4.0, "joint2": 3.0}  # |reference| of the scenario's ramps
 JOINTS = ("joint1", "joint2")

@@ -8,10 +8,10 @@ from fmpy import read_model_description
 from fmus.pam_plant.link_model import LinkModel, LinkModelParameters
 from fmus.str_pp_controller.closed_loop import simulate_closed_loop
 from fmus.str_pp_controller.str_pp import TABLE1_THETA, StrPpController
-from orchestrator.fmu_slave import FmuSlave
-from orchestrator.runner import run_system
-from orchestrator.slave import SlaveError
-from orchestrator.system import load_scenario, parse_system
+from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.runner import run_system
+from orchestrator.cosim.slave import SlaveError
+from orchestrator.cosim.system import load_scenario, parse_system
 
 DIAGNOSTICS = ("a1_estimate", "a2_estimate", "b1_estimate", "b2_estimate", "q0", "q2", "beta", "gamma",
                "prediction_error", "design_held", "prefilter_active")

@@ -11,9 +11,9 @@ import pytest
 
 from fmus.pam_plant.link_model import link_transfer_function
 from orchestrator.cli import main
+from orchestrator.cosim.system import load_scenario
 from orchestrator.reports import REPORT_JSON, VERDICTS
 from orchestrator.reports import strpp
-from orchestrator.system import load_scenario
 
 # models.md 0.4 / A.9 verdicts: lambda 0.75 worse, 1 + j1 unstable, overshoot-free for link 2 only; and
 # models.md 0.3: 0.5 + j0.1 is extremely aggressive (here: a saturated limit cycle on the physical arm)

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.runner import run_system, scalar_metrics
-from orchestrator.system import load_scenario
+from orchestrator.cosim.runner import run_system, scalar_metrics
+from orchestrator.cosim.system import load_scenario
 
 SCENARIO = "pdff-spring-gear"
 DASK = Path(sys.executable).parent / "dask"
@@ -131,7 +131,7 @@ def test_a_data_file_the_run_reads_travels_with_it(env_fmus, tmp_path, monkeypat
     from orchestrator.paths import component_fmu_path
     from orchestrator.sweep.driver import run_input_files
     from orchestrator.sweep.worker import RunTask, SentFile, execute_run
-    from orchestrator.system import parse_system
+    from orchestrator.cosim.system import parse_system
 
     monkeypatch.setenv("PAMCOSIM_SWEEP_CACHE", str(tmp_path / "cache"))
     csv_file = tmp_path / "client" / "valve.csv"

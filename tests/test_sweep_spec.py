@@ -120,7 +120,7 @@ def test_bad_study_file_names_the_key(tmp_path):
 
 def test_fmu_content_digest_ignores_build_stamps_but_not_content(tmp_path):
     from fmus.catalog import CATALOG
-    from orchestrator.fmu_build import build_fmu
+    from orchestrator.interop.fmu_build import build_fmu
     from orchestrator.sweep.driver import fmu_content_digest
 
     source = next(entry for entry in CATALOG if entry.model_name == "SignalSource")

@@ -1,4 +1,4 @@
-"""Plant cores as the rig emulator serves them (`orchestrator.hil.rig_emulator.PlantAdapter`).
+"""Plant cores as the rig emulator serves them (`orchestrator.hil.rig.PlantAdapter`).
 
 Each adapter carries the signal schema of the plant FMU wrapping the same core
 (docs/signals.md: same names, same SI units, same order), so that a `HilSlave`

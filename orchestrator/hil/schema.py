@@ -20,7 +20,7 @@ import zlib
 from dataclasses import dataclass
 from typing import Sequence
 
-from orchestrator.slave import Signal
+from orchestrator.signals import Signal
 
 
 def _check_token(kind: str, token: str) -> None:
@@ -62,8 +62,9 @@ class Schema:
     def from_model_description(cls, source: object) -> Schema:
         """Schema of an FMU: its Real inputs and outputs, in modelDescription order.
 
-        The signals are those `orchestrator.fmu_slave.FmuSlave` gives the master for
-        the same FMU (units, display units and factors, descriptions, starts).
+        The signals are those `orchestrator.cosim.fmu_slave.FmuSlave` gives the master for
+        the same FMU (units, display units and factors, descriptions, starts): both read
+        them with `orchestrator.fmi.model_description.signal_of`.
 
         Parameters
         ----------
@@ -73,7 +74,7 @@ class Schema:
         """
         from fmpy import read_model_description
 
-        from orchestrator.fmu_slave import signal_of
+        from orchestrator.fmi.model_description import signal_of
 
         if isinstance(source, (str, os.PathLike)):
             source = read_model_description(os.fspath(source))

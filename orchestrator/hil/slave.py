@@ -6,7 +6,7 @@ The rig runs in real time on its own clock: the outputs after ``do_step(t, h)``
 are the sensors as sampled when the COMMAND arrived (at most one rig tick old),
 not a prediction at ``t + h``; in a closed loop this is the usual one-sample
 delay of a digital controller. The master paces the steps (see
-`orchestrator.realtime.RealTimePacer`).
+`orchestrator.cosim.pacing.RealTimePacer`).
 """
 from __future__ import annotations
 
@@ -37,9 +37,10 @@ from orchestrator.hil.protocol import (
     decode_message,
     encode_message,
 )
+from orchestrator.cosim.slave import Slave, SlaveError
 from orchestrator.hil.schema import Schema
-from orchestrator.slave import Signal, Slave, SlaveError
-from orchestrator.units import default_display
+from orchestrator.signals import Signal
+from orchestrator.signals import default_display
 
 FLOAT32_MAX = 3.4028234663852886e38
 
@@ -616,7 +617,7 @@ class HilSlave(Slave):
 
 def _merge(announced: Sequence[Signal], expected: Sequence[Signal]) -> tuple[Signal, ...]:
     """Names and units of the rig; display unit, description and start of `expected`
-    (display units by `orchestrator.units.default_display` where it has none)."""
+    (display units by `orchestrator.signals.default_display` where it has none)."""
     merged = []
     for a, e in zip(announced, expected):
         display, factor = (e.display_unit, e.display_factor) if e.display_unit else default_display(a.unit)

@@ -12,10 +12,10 @@ from typing import Callable, Mapping, Optional
 
 import numpy as np
 
+from orchestrator.cosim.runner import run_system
+from orchestrator.cosim.system import System, parse_system
 from orchestrator.identification.data import RawRecord
 from orchestrator.identification.prbs import Prbs
-from orchestrator.runner import run_system
-from orchestrator.system import System, parse_system
 
 #: name of the excitation source (a SignalSource FMU instance) in the experiment's system
 EXCITATION = "valve_command"
@@ -134,7 +134,7 @@ def run_experiment(system: System, out_dir: Path, fmu_dir: Path,
 
     `rig`, a `Slave` (the HIL adapter), takes the plant FMU's place: the experiment then
     runs on the real rig, in real time (under SCHED_FIFO `rt_priority` if given, see
-    `orchestrator.runner.run_system`). The run's own ``results.csv``, ``summary.json``
+    `orchestrator.cosim.runner.run_system`). The run's own ``results.csv``, ``summary.json``
     and plot go to `out_dir`. Raises RuntimeError if the run did not complete.
     """
     result = run_system(system, out_dir, fmu_dir, progress=progress, replace={"plant": rig} if rig else None,

@@ -69,8 +69,8 @@ def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True) ->
     Claims are judged only if every run completed; otherwise ``claims`` is empty and
     ``status`` names the runs that did not.
     """
-    from orchestrator.runner import json_safe, run_system
-    from orchestrator.system import load_scenario
+    from orchestrator.cosim.runner import json_safe, run_system
+    from orchestrator.cosim.system import load_scenario
 
     module = report_module(name)
     out_dir = Path(out_dir)

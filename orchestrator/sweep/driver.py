@@ -39,11 +39,11 @@ from pathlib import Path
 from typing import Optional, TextIO
 
 from fmus.common.files import write_atomically
+from orchestrator.cosim.runner import json_safe, scalar_metrics
+from orchestrator.cosim.system import ScenarioError, System, load_scenario
 from orchestrator.paths import component_fmu_path
-from orchestrator.runner import json_safe, scalar_metrics
 from orchestrator.sweep.spec import SweepSpec, SweepSpecError
 from orchestrator.sweep.worker import RunTask, SentFile, execute_run
-from orchestrator.system import ScenarioError, System, load_scenario
 
 RECORD = "record.json"
 
@@ -93,7 +93,7 @@ def run_input_files(system: System, parameters: dict) -> dict:
 
 
 def component_fmu_paths(system: System, fmu_dir: Path) -> dict:
-    """Component name -> the FMU file it uses (as `orchestrator.runner.make_fmu_slaves` finds it)."""
+    """Component name -> the FMU file it uses (as `orchestrator.cosim.runner.make_fmu_slaves` finds it)."""
     paths = {}
     for name, component in system.components.items():
         path = component_fmu_path(component.fmu, fmu_dir)
@@ -392,7 +392,7 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
     if plot:
         from orchestrator.sweep.figures import sweep_figures
 
-        result.figures = sweep_figures(spec, rows, out_dir)
+        result.figures = sweep_figures(spec, rows, metric_columns(rows), out_dir)
     return result
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.colors import LogNorm, Normalize
 
-from orchestrator.plots import plt  # the Agg backend is set there
+from orchestrator.cosim.plots import plt  # the Agg backend is set there
 
 
 def default_metrics(columns: list) -> list:
@@ -147,11 +147,9 @@ def scatter_figure(path: Path, spec, rows: list, metric: str) -> Path:
     return path
 
 
-def sweep_figures(spec, rows: list, out_dir: Path) -> list[Path]:
-    """Write the figures of a sweep into `out_dir`; returns their paths."""
-    from orchestrator.sweep.driver import metric_columns
-
-    columns = metric_columns(rows)
+def sweep_figures(spec, rows: list, columns: list, out_dir: Path) -> list[Path]:
+    """Write the figures of a sweep into `out_dir`; returns their paths. `columns` are the
+    metric columns of `rows` (those of sweep.csv)."""
     if spec.plot_metrics:
         unknown = [m for m in spec.plot_metrics if m not in columns]
         if unknown and columns:

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 import numpy as np
 
-from orchestrator.system import SCENARIO_DIR, named_toml, parse_value
+from orchestrator.cosim.system import SCENARIO_DIR, named_toml, parse_value
 
 STUDY_DIR = SCENARIO_DIR / "studies"
 #: random draws per grid point when a spec has random parameters and names no count

@@ -2,7 +2,7 @@
 
 The client sends the FMU files once per worker (a broadcast, keyed by their SHA-256);
 `local_copy` writes each into a per-user cache folder the first time and finds it there
-afterwards, and `orchestrator.fmu_slave` keeps one extraction per FMU file for the life
+afterwards, and `orchestrator.cosim.fmu_slave` keeps one extraction per FMU file for the life
 of the process, so a worker unpacks each FMU once however many runs it does. The data
 files a run reads (a CSV source, a CSV trajectory) travel with the run the same way and
 replace the client's paths in the run's parameters.
@@ -70,7 +70,7 @@ class RunTask:
     """One run as sent to a worker."""
 
     key: str
-    system: object          # orchestrator.system.System with the fixed overrides applied
+    system: object          # orchestrator.cosim.system.System with the fixed overrides applied
     parameters: dict        # target -> value of this run
     stop_time: float | None
     plots: bool
@@ -87,8 +87,8 @@ def execute_run(task: RunTask, fmus: dict) -> dict:
     of every file the run wrote: results.csv up to a fault, summary.json, plots),
     ``wall_time_s`` and ``worker`` (host, pid, FMU extractions held by the process).
     """
-    from orchestrator import fmu_slave
-    from orchestrator.runner import run_system
+    from orchestrator.cosim import fmu_slave
+    from orchestrator.cosim.runner import run_system
 
     with _RUN_LOCK:
         started = time.perf_counter()

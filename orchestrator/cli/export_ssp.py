@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from orchestrator.cli.common import CliError, apply_overrides
 from orchestrator.paths import fmu_dir
 
 
@@ -16,10 +17,8 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from orchestrator.cli import CliError
-    from orchestrator.commands.run import apply_overrides
-    from orchestrator.ssp import export_ssp, validate_ssp
-    from orchestrator.system import ScenarioError, load_scenario
+    from orchestrator.interop.ssp import export_ssp, validate_ssp
+    from orchestrator.cosim.system import ScenarioError, load_scenario
 
     try:
         system = load_scenario(args.scenario)

@@ -20,8 +20,8 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
-from orchestrator.archive import check_archive
-from orchestrator.system import Component, EstimateMetrics, SaturationMetrics, ScenarioError, System, Tracked
+from orchestrator.cosim.system import Component, EstimateMetrics, SaturationMetrics, ScenarioError, System, Tracked
+from orchestrator.fmi.archive import check_archive
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"

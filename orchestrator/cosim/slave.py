@@ -8,44 +8,13 @@ slave's declared `inputs` and `outputs`.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 from typing import Mapping, Sequence
+
+from orchestrator.signals import Signal
 
 
 class SlaveError(RuntimeError):
     """A slave could not complete a call; the message names the slave and the cause."""
-
-
-@dataclass(frozen=True)
-class Signal:
-    """One Real input or output of a slave.
-
-    Attributes
-    ----------
-    name : str
-        Variable name, e.g. ``joint1_angle``.
-    unit : str
-        SI unit on the wire, e.g. ``rad``, ``Pa``, ``V``, ``1``.
-    display_unit : str
-        Unit used in results and plots, e.g. ``deg``, ``bar`` (equal to `unit` if none).
-    description : str
-        One line on what the signal is.
-    start : float
-        Start value [unit].
-    display_factor : float
-        Display value = display_factor * value (1 if no display unit).
-    """
-
-    name: str
-    unit: str = "1"
-    display_unit: str = ""
-    description: str = ""
-    start: float = 0.0
-    display_factor: float = 1.0
-
-    @property
-    def shown_unit(self) -> str:
-        return self.display_unit or self.unit
 
 
 class Slave(ABC):

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from orchestrator.cli.common import CliError
 from orchestrator.paths import fmu_dir
 
 
@@ -16,7 +17,7 @@ def validate_files(paths) -> dict:
     """Problems per FMU path (empty list = valid)."""
     from fmpy.validation import validate_fmu
 
-    from orchestrator.archive import UnsafeArchiveError, check_archive
+    from orchestrator.fmi.archive import UnsafeArchiveError, check_archive
 
     problems = {}
     for path in paths:
@@ -29,7 +30,6 @@ def validate_files(paths) -> dict:
 
 
 def run(args) -> int:
-    from orchestrator.cli import CliError
 
     paths = list(args.fmus) or sorted(fmu_dir().glob("*.fmu"))
     if not paths:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
+from orchestrator.cli.common import CliError
 from orchestrator.paths import fmu_dir
 
 #: column widths of the printed table [characters]
@@ -44,10 +45,9 @@ def format_table(claims: list[dict]) -> str:
 
 
 def run(args) -> int:
-    from orchestrator.cli import CliError
     from orchestrator.reports import REPORT_JSON, run_report
-    from orchestrator.slave import SlaveError
-    from orchestrator.system import ScenarioError
+    from orchestrator.cosim.slave import SlaveError
+    from orchestrator.cosim.system import ScenarioError
 
     out_dir = args.out or Path("runs") / f"report-{args.name}"
     try:

@@ -4,6 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from orchestrator.cli.common import CliError, read_overrides
 from orchestrator.paths import fmu_dir
 
 
@@ -60,8 +61,6 @@ def list_studies() -> int:
 
 def build_spec(args):
     """The `SweepSpec` of the command line: the study (if any) plus the options."""
-    from orchestrator.cli import CliError
-    from orchestrator.commands.run import read_overrides
     from orchestrator.sweep.spec import SweepSpec, load_study, parse_grid_axis, parse_random_parameter
 
     spec = load_study(args.study) if args.study else None
@@ -89,7 +88,6 @@ def build_spec(args):
 
 
 def run(args) -> int:
-    from orchestrator.cli import CliError
     from orchestrator.sweep.driver import SweepError, run_sweep
     from orchestrator.sweep.spec import SweepSpecError
 

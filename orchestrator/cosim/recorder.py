@@ -12,7 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
-from orchestrator.slave import Signal
+from orchestrator.signals import Signal
 
 
 class Recorder:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from orchestrator.cli.common import CliError
 from orchestrator.paths import fmu_dir
 
 
@@ -14,8 +15,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from orchestrator.cli import CliError
-    from orchestrator.fmu_build import build_all
+    from orchestrator.interop.fmu_build import build_all
 
     out = args.out or fmu_dir()
     try:

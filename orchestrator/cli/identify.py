@@ -10,6 +10,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from orchestrator.cli.common import (CliError, ProgressBar, add_rt_priority_option, apply_overrides,
+                                     check_rt_priority, hil_plant)
 from orchestrator.paths import fmu_dir
 
 #: file names inside --out
@@ -18,7 +20,6 @@ STRPP_TOML = "strpp_initial.toml"
 
 
 def add_parser(sub):
-    from orchestrator.commands.run import add_rt_priority_option
     from orchestrator.identification.compare import DEFAULT_METHODS, METHODS
     from orchestrator.identification.experiment import PLANTS
 
@@ -86,16 +87,14 @@ def format_table(result) -> str:
 
 
 def run(args) -> int:
-    from orchestrator.cli import CliError
-    from orchestrator.commands.run import ProgressBar, apply_overrides, check_rt_priority, hil_plant
     from orchestrator.identification.compare import IdentificationSettings, identify
     from orchestrator.identification.data import RawRecord
     from orchestrator.identification.experiment import EXCITATION, experiment_system, run_experiment
     from orchestrator.identification.genetic import GaSettings
     from orchestrator.identification.report import write_report, write_strpp_parameters
-    from orchestrator.realtime import RealTimeSchedulingRefused
-    from orchestrator.slave import SlaveError
-    from orchestrator.system import ScenarioError
+    from orchestrator.cosim.pacing import RealTimeSchedulingRefused
+    from orchestrator.cosim.slave import SlaveError
+    from orchestrator.cosim.system import ScenarioError
 
     if not args.duration > 0:
         raise CliError(f"--duration must be > 0 s, got {args.duration}")

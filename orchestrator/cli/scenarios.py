@@ -8,7 +8,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from orchestrator.system import scenario_description, scenario_names
+    from orchestrator.cosim.system import scenario_description, scenario_names
 
     names = scenario_names()
     width = max(len(n) for n in names)

@@ -15,13 +15,14 @@ from typing import Callable, Mapping, Optional
 
 import numpy as np
 
-from orchestrator import metrics, plots
-from orchestrator.fmu_slave import FmuSlave
-from orchestrator.master import Master
+from orchestrator.cosim import metrics, plots
+from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.master import Master
+from orchestrator.cosim.recorder import Recorder
+from orchestrator.cosim.slave import Slave, SlaveError
+from orchestrator.cosim.system import ScenarioError, System
 from orchestrator.paths import component_fmu_path
-from orchestrator.recorder import Recorder
-from orchestrator.slave import Signal, Slave, SlaveError
-from orchestrator.system import ScenarioError, System
+from orchestrator.signals import Signal
 
 
 @dataclass
@@ -122,14 +123,14 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
 
     `replace` maps component names to slaves that take their place (a HIL rig); those get
     no parameters from the scenario (a rig has its own). `real_time` paces every macro step
-    to the wall clock (`orchestrator.realtime.RealTimePacer`); it is implied by `replace`.
+    to the wall clock (`orchestrator.cosim.pacing.RealTimePacer`); it is implied by `replace`.
     `rt_priority` (1-99, needs the privilege) runs the paced loop, and only the loop, under
     SCHED_FIFO with that priority; a refusal raises `RealTimeSchedulingRefused` before it.
     `wall_time_limit` [s] ends a run that takes longer with an error status (`Master`).
     Errors in the scenario or in slave set-up raise (`ScenarioError`, `SlaveError`) before
     anything runs; errors while running end the run with a status in the summary.
     """
-    from orchestrator.realtime import RealTimePacer, realtime_scheduling
+    from orchestrator.cosim.pacing import RealTimePacer, realtime_scheduling
 
     replace = dict(replace or {})
     out_dir = Path(out_dir)

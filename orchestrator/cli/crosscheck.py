@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from orchestrator.cli.common import CliError
 from orchestrator.paths import fmu_dir
 
 
@@ -16,10 +17,9 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from orchestrator.cli import CliError
-    from orchestrator.crosscheck import crosscheck
-    from orchestrator.slave import SlaveError
-    from orchestrator.system import ScenarioError, load_scenario
+    from orchestrator.interop.crosscheck import crosscheck
+    from orchestrator.cosim.slave import SlaveError
+    from orchestrator.cosim.system import ScenarioError, load_scenario
 
     try:
         report = crosscheck(load_scenario(args.scenario), args.fmu_dir or fmu_dir(), args.stop_time)

@@ -52,7 +52,7 @@ A scenario is a TOML file (``orchestrator/scenarios/<name>.toml``), declarative 
 
 Every metrics section computes over the samples with t >= `after` to the end of the run,
 in the signals' display units (those of results.csv); the definitions are in
-`orchestrator.metrics` and the summary keys in `orchestrator.runner`.
+`orchestrator.cosim.metrics` and the summary keys in `orchestrator.cosim.runner`.
 
 A source is an ordinary component (FMU ``SignalSource``), so a system is complete as an
 SSP file; ``reference`` names its output (``reference.angle`` for a ``deg`` source).
@@ -67,7 +67,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 
 #: the FMU of reference sources, and which of its outputs carries a settings unit
 SOURCE_FMU = "SignalSource"

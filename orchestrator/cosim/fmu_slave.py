@@ -17,8 +17,9 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
-from orchestrator.archive import check_archive
-from orchestrator.slave import Signal, Slave, SlaveError
+from orchestrator.cosim.slave import Slave, SlaveError
+from orchestrator.fmi.archive import check_archive
+from orchestrator.fmi.model_description import ModelDescriptionError, signal_of
 
 #: one extraction per FMU file, shared by its instances and kept until the process ends:
 #: all pythonfmu FMUs share one interpreter, so the first pam-cosim FMU loaded provides the
@@ -47,23 +48,6 @@ def _remove_extractions() -> None:
 
 
 _STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
-
-
-def signal_of(model_description, variable) -> Signal:
-    """`Signal` description of an fmpy `ScalarVariable` (Real), display factor from its
-    unit's ``<DisplayUnit>``."""
-    start = float(variable.start) if variable.start not in (None, "") else 0.0
-    unit, display, factor = variable.unit or "1", variable.displayUnit or "", 1.0
-    if display and display != unit:
-        for definition in model_description.unitDefinitions:
-            if definition.name == unit:
-                for candidate in definition.displayUnits:
-                    if candidate.name == display:
-                        factor = float(candidate.factor)
-                        if candidate.offset:
-                            raise SlaveError(f"{variable.name}: display unit {display} has an offset")
-    return Signal(variable.name, unit, display if factor != 1.0 or display != unit else "",
-                  variable.description or "", start, factor)
 
 
 class FmuSlave(Slave):
@@ -97,9 +81,12 @@ class FmuSlave(Slave):
         reals = [v for v in self.model_description.modelVariables if v.type == "Real"]
         in_names = list(inputs) if inputs is not None else [v.name for v in reals if v.causality == "input"]
         out_names = list(outputs) if outputs is not None else [v.name for v in reals if v.causality == "output"]
-        self.inputs = tuple(signal_of(self.model_description, self._variable(n, "input")) for n in in_names)
-        self.outputs = tuple(signal_of(self.model_description, self._variable(n, ("output", "local")))
-                             for n in out_names)
+        try:
+            self.inputs = tuple(signal_of(self.model_description, self._variable(n, "input")) for n in in_names)
+            self.outputs = tuple(signal_of(self.model_description, self._variable(n, ("output", "local")))
+                                 for n in out_names)
+        except ModelDescriptionError as error:
+            raise SlaveError(f"{name}: {error}") from None
         #: the FMU's log, (status, message); bounded so a chatty FMU cannot grow it forever
         self.messages: deque = deque(maxlen=10000)
         self._fmu = None

@@ -37,10 +37,11 @@ from typing import Callable, Mapping, Optional
 
 import numpy as np
 
-from orchestrator.fmu_slave import FmuSlave
-from orchestrator.recorder import Recorder
-from orchestrator.slave import Signal, Slave, SlaveError
-from orchestrator.system import ScenarioError, System
+from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.recorder import Recorder
+from orchestrator.cosim.slave import Slave, SlaveError
+from orchestrator.cosim.system import ScenarioError, System
+from orchestrator.signals import Signal
 
 
 def common_step(steps) -> float:

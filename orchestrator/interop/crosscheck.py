@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.runner import recorded_references, run_system
-from orchestrator.ssp import export_ssp, read_ssp, remove_extraction
-from orchestrator.system import ScenarioError, System
+from orchestrator.cosim.runner import recorded_references, run_system
+from orchestrator.cosim.system import ScenarioError, System
+from orchestrator.interop.ssp import export_ssp, read_ssp, remove_extraction
 
 
 def run_libcosim(ssp_path: Path, system: System, references: list[str], stop_time: float) -> np.ndarray:

@@ -1,0 +1,88 @@
+"""`pamcosim run [SCENARIO]`: run a scenario, write results.csv, summary.json and plots."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from orchestrator.cli.common import (CliError, ProgressBar, add_rt_priority_option, apply_overrides,
+                                     check_rt_priority, hil_plant)
+from orchestrator.paths import fmu_dir
+
+#: the scenario `pamcosim run` and `make run` use when none is named
+DEFAULT_SCENARIO = "pdff-spring-gear"
+
+
+def add_parser(sub):
+    p = sub.add_parser("run", help="run a scenario (default: %s)" % DEFAULT_SCENARIO)
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name, .toml or .ssp file")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/SCENARIO)")
+    p.add_argument("--stop-time", type=float, default=None, help="override the stop time [s]")
+    p.add_argument("--set", dest="assignments", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
+                   help="override a parameter (repeatable); VALUE is a TOML value (1, 0.5, true, \"text\")")
+    p.add_argument("--params", type=Path, action="append", default=[], metavar="FILE",
+                   help="TOML file of [INSTANCE] tables of parameters (e.g. from `pamcosim identify --emit`)")
+    p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--real-time", action="store_true", help="pace every macro step to the wall clock")
+    p.add_argument("--plant-port", default=None, metavar="PORT",
+                   help="replace the plant FMU by a HIL rig on PORT (a serial device or a pyserial URL such as "
+                        "socket://host:port); implies --real-time")
+    p.add_argument("--plant-instance", default="plant", metavar="NAME",
+                   help="the component the rig replaces (default: plant)")
+    p.add_argument("--handshake-timeout", type=float, default=5.0,
+                   help="seconds to wait for the rig's HELLO after opening the port (boards that reset on open)")
+    add_rt_priority_option(p)
+    p.set_defaults(handler=run)
+
+
+def print_summary(summary: dict, out_dir: Path) -> None:
+    from orchestrator.cosim.runner import scalar_metrics
+
+    print(f"scenario: {summary['scenario']}  status: {summary['status']}")
+    print(f"simulated {summary['end_time_s']:.3f} s in {summary['wall_time_s']:.3f} s wall "
+          f"(real-time factor {summary['real_time_factor']:.1f})" if isinstance(summary['real_time_factor'], float)
+          else f"simulated {summary['end_time_s']:.3f} s")
+    lines: dict = {}
+    for column, value in scalar_metrics(summary).items():
+        entry, _, key = column.rpartition(".")
+        lines.setdefault(entry, []).append(f"{key} = {value:.4g}")
+    for entry, numbers in lines.items():
+        print(f"  {entry}: {', '.join(numbers)}")
+    print(f"results: {out_dir / 'results.csv'}, {out_dir / 'summary.json'}")
+
+
+def run(args) -> int:
+    from orchestrator.cosim.pacing import RealTimeSchedulingRefused
+    from orchestrator.cosim.runner import run_system
+    from orchestrator.cosim.slave import SlaveError
+    from orchestrator.cosim.system import ScenarioError, load_scenario
+
+    from orchestrator.interop.ssp import read_ssp, remove_extraction
+
+    try:
+        system = read_ssp(Path(args.scenario)) if args.scenario.endswith(".ssp") else load_scenario(args.scenario)
+    except ScenarioError as error:
+        raise CliError(str(error)) from None
+    apply_overrides(system, args.assignments, args.params)
+    if args.stop_time is not None and not args.stop_time > 0:
+        raise CliError(f"--stop-time must be > 0 s, got {args.stop_time}")
+    check_rt_priority(args.rt_priority, paced=args.real_time or bool(args.plant_port))
+    out_dir = args.out or Path("runs") / system.name
+    fmus = args.fmu_dir or fmu_dir()
+    replace = {}
+    bar = ProgressBar()
+    try:
+        if args.plant_port:
+            replace[args.plant_instance] = hil_plant(system, args.plant_instance, args.plant_port, fmus,
+                                                     args.handshake_timeout)
+        result = run_system(system, out_dir, fmus, stop_time=args.stop_time, replace=replace,
+                            real_time=args.real_time, rt_priority=args.rt_priority, progress=bar,
+                            plot=not args.no_plots)
+    except (ScenarioError, SlaveError, RealTimeSchedulingRefused) as error:
+        raise CliError(str(error)) from None
+    finally:
+        bar.close()
+        remove_extraction(system)
+    print_summary(result.summary, out_dir)
+    for figure in result.figures:
+        print(f"plot: {figure}")
+    return 0 if result.completed else 1

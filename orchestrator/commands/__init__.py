@@ -1,1 +1,0 @@
-"""One module per `pamcosim` verb; each adds its own subparser."""
