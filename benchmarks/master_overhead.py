@@ -77,8 +77,8 @@ def time_ours(fmu_dir, n, out_dir, mode):
     recorder.close()
     for s in slaves.values():
         s.terminate()
-    assert outcome["status"] == "completed", outcome
-    return outcome["wall_time_s"] / n
+    assert outcome.completed, outcome
+    return outcome.wall_time_s / n
 
 
 def time_floor(fmu_dir, n):

@@ -26,7 +26,8 @@ LAYERS = (
 FMUS_IMPORTERS = {
     "orchestrator.interop.fmu_build": ("fmus.catalog",),            # building the FMUs
     "orchestrator.hil.plant_adapters": ("fmus.pam_plant",),         # the rig emulator serves plant cores
-    "orchestrator.sweep.driver": ("fmus.common.files",),            # the one atomic write
+    "orchestrator.cosim.result": ("fmus.common.files",),            # the one atomic write
+    "orchestrator.sweep.driver": ("fmus.common.files",),
     "orchestrator.sweep.worker": ("fmus.common.files",),
 }
 

@@ -22,8 +22,9 @@ def fifo_permitted(rt_priority_args) -> None:
 
 
 class PolicyProbe:
-    """A slave that records the scheduling policy of every do_step call, else its wrapped slave
-    (set up with the scenario's `parameters`: a replacing slave gets none from the runner)."""
+    """A slave that records the scheduling policy of every step (through its stepper, the way
+    the master steps, or do_step), else its wrapped slave (set up with the scenario's
+    `parameters`: a replacing slave gets none from the runner)."""
 
     def __init__(self, slave, parameters) -> None:
         self.slave = slave
@@ -39,6 +40,15 @@ class PolicyProbe:
     def do_step(self, current_time: float, step_size: float) -> None:
         self.policies.add(os.sched_getscheduler(0))
         self.slave.do_step(current_time, step_size)
+
+    def stepper(self, source, input_index, outputs):
+        step = self.slave.stepper(source, input_index, outputs)
+
+        def probed(t: float, h: float) -> None:
+            self.policies.add(os.sched_getscheduler(0))
+            step(t, h)
+
+        return probed
 
 
 def test_the_policy_holds_inside_the_body_and_is_restored_after_it(rt_priority_args):

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.cosim.runner import run_system, scalar_metrics
+from orchestrator.cosim.metrics import scalar_metrics
+from orchestrator.cosim.runner import run_system
 from orchestrator.cosim.system import load_scenario
 
 SCENARIO = "pdff-spring-gear"

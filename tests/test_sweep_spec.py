@@ -120,12 +120,23 @@ def test_bad_study_file_names_the_key(tmp_path):
 
 def test_fmu_content_digest_ignores_build_stamps_but_not_content(tmp_path):
     from fmus.catalog import CATALOG
+    from orchestrator.fmi.model_description import FmuDescription
     from orchestrator.interop.fmu_build import build_fmu
-    from orchestrator.sweep.driver import fmu_content_digest
 
     source = next(entry for entry in CATALOG if entry.model_name == "SignalSource")
     first, second = build_fmu(source, tmp_path / "a"), build_fmu(source, tmp_path / "b")
     assert first.read_bytes() != second.read_bytes()  # another guid and build date
-    assert fmu_content_digest(first) == fmu_content_digest(second)
+    assert FmuDescription(first).content_digest() == FmuDescription(second).content_digest()
     other = next(entry for entry in CATALOG if entry.model_name == "PamLinkModel")
-    assert fmu_content_digest(build_fmu(other, tmp_path / "c")) != fmu_content_digest(first)
+    assert FmuDescription(build_fmu(other, tmp_path / "c")).content_digest() != FmuDescription(first).content_digest()
+
+
+def test_the_file_parameters_a_sweep_sends_come_from_the_model_descriptions(fmu_dir):
+    """No FMU names in the sweep: each FMU's String parameters named file / *_file."""
+    from orchestrator.fmi.model_description import FmuDescription
+
+    found = {path.stem: FmuDescription(path).file_parameters() for path in sorted(fmu_dir.glob("*.fmu"))}
+    assert found["SignalSource"] == ["file"]
+    assert found["PdFfPwmController"] == ["trajectory_file"]
+    assert [name for name, parameters in found.items() if parameters] == ["PdFfPwmController", "SignalSource"]
+

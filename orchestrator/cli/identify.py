@@ -88,58 +88,14 @@ def format_table(result) -> str:
 
 def run(args) -> int:
     from orchestrator.identification.compare import IdentificationSettings, identify
-    from orchestrator.identification.data import RawRecord
-    from orchestrator.identification.experiment import EXCITATION, experiment_system, run_experiment
     from orchestrator.identification.genetic import GaSettings
-    from orchestrator.identification.report import write_report, write_strpp_parameters
-    from orchestrator.cosim.pacing import RealTimeSchedulingRefused
-    from orchestrator.cosim.slave import SlaveError
-    from orchestrator.cosim.system import ScenarioError
+    from orchestrator.identification.report import write_report
 
-    if not args.duration > 0:
-        raise CliError(f"--duration must be > 0 s, got {args.duration}")
-    for option, value in (("--hidden-units", args.hidden_units), ("--ga-generations", args.ga_generations),
-                          ("--nn-max-nfev", args.nn_max_nfev)):
-        if value < 1:
-            raise CliError(f"{option} must be >= 1, got {value}")
-    experiment = {"duration_s": args.duration}
+    check_options(args)
     if args.data is not None:
-        if args.plant or args.joint is not None:
-            raise CliError("--data fits a saved record: give either --data or --plant/--joint")
-        if not args.data.is_file():
-            raise CliError(f"--data: file not found: {args.data}")
-        out_dir = args.out or Path("runs") / f"identify-{args.data.stem}"
-        try:
-            record = RawRecord.load_csv(args.data)
-        except ValueError as error:
-            raise CliError(f"--data: {error}") from None
-        experiment["data"] = str(args.data)
+        record, out_dir, experiment = saved_record(args)
     else:
-        if args.plant is None or args.joint is None:
-            raise CliError("give --plant and --joint (or --data CSV)")
-        try:
-            system = experiment_system(args.plant, args.joint, duration=args.duration)
-        except ValueError as error:
-            raise CliError(str(error)) from None
-        apply_overrides(system, args.assignments, args.params)
-        check_rt_priority(args.rt_priority, paced=bool(args.plant_port))
-        out_dir = args.out or Path("runs") / system.name
-        bar = ProgressBar()
-        try:
-            rig = None
-            if args.plant_port:
-                rig = hil_plant(system, "plant", args.plant_port, args.fmu_dir or fmu_dir(), 5.0)
-            record = run_experiment(system, out_dir, args.fmu_dir or fmu_dir(), progress=bar, rig=rig,
-                                    rt_priority=args.rt_priority)
-        except (ScenarioError, SlaveError, RuntimeError, RealTimeSchedulingRefused) as error:
-            raise CliError(str(error)) from None
-        finally:
-            bar.close()
-        out_dir.mkdir(parents=True, exist_ok=True)
-        record.save_csv(out_dir / RAW_CSV)
-        experiment.update(plant=args.plant, joint=args.joint, fmu=system.components["plant"].fmu,
-                          plant_parameters=system.components["plant"].parameters,
-                          excitation=system.components[EXCITATION].parameters, raw_csv=RAW_CSV)
+        record, out_dir, experiment = new_record(args)
     half = args.duration / 2.0
     settings = IdentificationSettings(ga=GaSettings(generations=args.ga_generations),
                                       hidden_units=args.hidden_units, nn_max_nfev=args.nn_max_nfev,
@@ -159,16 +115,85 @@ def run(args) -> int:
           f"Ts = {training.sample_time:g} s")
     print(format_table(result))
     if args.emit == "strpp":
-        try:
-            name, model = result.best_arx()
-        except ValueError as error:
-            raise CliError(f"--emit strpp: {error}; include an ARX method in --methods") from None
-        path = out_dir / STRPP_TOML
-        fit = result.metrics[name]["val_sim_fit_pct"]
-        write_strpp_parameters(model, path, instance=args.strpp_instance or ["controller"],
-                               comment=f"pamcosim identify: {name}, validation simulation fit {fit:.1f} %")
-        files.append(path)
-        print(f"STR-PP initial parameters ({name}): {path}")
+        files.append(emit_strpp(args, result, out_dir))
     for path in files:
         print(f"wrote: {path}")
     return 0
+
+
+def check_options(args) -> None:
+    if not args.duration > 0:
+        raise CliError(f"--duration must be > 0 s, got {args.duration}")
+    for option, value in (("--hidden-units", args.hidden_units), ("--ga-generations", args.ga_generations),
+                          ("--nn-max-nfev", args.nn_max_nfev)):
+        if value < 1:
+            raise CliError(f"{option} must be >= 1, got {value}")
+    if args.data is not None:
+        if args.plant or args.joint is not None:
+            raise CliError("--data fits a saved record: give either --data or --plant/--joint")
+        if not args.data.is_file():
+            raise CliError(f"--data: file not found: {args.data}")
+    elif args.plant is None or args.joint is None:
+        raise CliError("give --plant and --joint (or --data CSV)")
+
+
+def saved_record(args) -> tuple:
+    """(record, output folder, experiment description) of ``--data CSV``."""
+    from orchestrator.identification.data import RawRecord
+
+    out_dir = args.out or Path("runs") / f"identify-{args.data.stem}"
+    try:
+        record = RawRecord.load_csv(args.data)
+    except ValueError as error:
+        raise CliError(f"--data: {error}") from None
+    return record, out_dir, {"duration_s": args.duration, "data": str(args.data)}
+
+
+def new_record(args) -> tuple:
+    """Run the PRBS experiment (on the plant FMU, or on the rig at ``--plant-port``), save its
+    raw record; (record, output folder, experiment description)."""
+    from orchestrator.cosim.pacing import RealTimeSchedulingRefused
+    from orchestrator.cosim.slave import SlaveError
+    from orchestrator.cosim.system import ScenarioError
+    from orchestrator.identification.experiment import EXCITATION, experiment_system, run_experiment
+
+    try:
+        system = experiment_system(args.plant, args.joint, duration=args.duration)
+    except ValueError as error:
+        raise CliError(str(error)) from None
+    apply_overrides(system, args.assignments, args.params)
+    check_rt_priority(args.rt_priority, paced=bool(args.plant_port))
+    out_dir = args.out or Path("runs") / system.name
+    bar = ProgressBar()
+    try:
+        rig = None
+        if args.plant_port:
+            rig = hil_plant(system, "plant", args.plant_port, args.fmu_dir or fmu_dir(), 5.0)
+        record = run_experiment(system, out_dir, args.fmu_dir or fmu_dir(), progress=bar, rig=rig,
+                                rt_priority=args.rt_priority)
+    except (ScenarioError, SlaveError, RuntimeError, RealTimeSchedulingRefused) as error:
+        raise CliError(str(error)) from None
+    finally:
+        bar.close()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    record.save_csv(out_dir / RAW_CSV)
+    experiment = {"duration_s": args.duration, "plant": args.plant, "joint": args.joint,
+                  "fmu": system.components["plant"].fmu, "plant_parameters": system.components["plant"].parameters,
+                  "excitation": system.components[EXCITATION].parameters, "raw_csv": RAW_CSV}
+    return record, out_dir, experiment
+
+
+def emit_strpp(args, result, out_dir: Path) -> Path:
+    """``--emit strpp``: the best ARX model as STR-PP initial parameters."""
+    from orchestrator.identification.report import write_strpp_parameters
+
+    try:
+        name, model = result.best_arx()
+    except ValueError as error:
+        raise CliError(f"--emit strpp: {error}; include an ARX method in --methods") from None
+    path = out_dir / STRPP_TOML
+    fit = result.metrics[name]["val_sim_fit_pct"]
+    write_strpp_parameters(model, path, instance=args.strpp_instance or ["controller"],
+                           comment=f"pamcosim identify: {name}, validation simulation fit {fit:.1f} %")
+    print(f"STR-PP initial parameters ({name}): {path}")
+    return path

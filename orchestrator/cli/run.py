@@ -35,7 +35,7 @@ def add_parser(sub):
 
 
 def print_summary(summary: dict, out_dir: Path) -> None:
-    from orchestrator.cosim.runner import scalar_metrics
+    from orchestrator.cosim.metrics import scalar_metrics
 
     print(f"scenario: {summary['scenario']}  status: {summary['status']}")
     print(f"simulated {summary['end_time_s']:.3f} s in {summary['wall_time_s']:.3f} s wall "

@@ -1,8 +1,8 @@
 """`FmuSlave`: an FMI 2.0 co-simulation FMU loaded by fmpy, behind the `Slave` interface.
 
 The friendly fmpy layer (`FMU2Slave`) is used for the life cycle; the per-step hot path
-calls the raw ctypes functions with value-reference and value arrays allocated once,
-which numpy views share, so a step allocates nothing.
+(`FmuSlave.stepper`) calls the raw ctypes functions with value-reference and value arrays
+allocated once, which numpy views share, so a step allocates nothing.
 """
 from __future__ import annotations
 
@@ -14,12 +14,12 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
-from fmpy import extract, read_model_description
+from fmpy import extract
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
-from orchestrator.cosim.slave import Slave, SlaveError
+from orchestrator.cosim.slave import Slave, SlaveError, check_stepper_arguments
 from orchestrator.fmi.archive import check_archive
-from orchestrator.fmi.model_description import ModelDescriptionError, signal_of
+from orchestrator.fmi.model_description import FmuDescription, ModelDescriptionError, signal_of
 
 #: one extraction per FMU file, shared by its instances and kept until the process ends:
 #: all pythonfmu FMUs share one interpreter, so the first pam-cosim FMU loaded provides the
@@ -76,8 +76,9 @@ class FmuSlave(Slave):
             raise SlaveError(f"{name}: communication step must be > 0 s, got {step_size!r}")
         self.step_size = float(step_size)
         check_archive(self.path)
-        self.model_description = read_model_description(str(self.path))
-        self.variables = {v.name: v for v in self.model_description.modelVariables}
+        self.description = FmuDescription(self.path)
+        self.model_description = self.description.model_description
+        self.variables = self.description.variables
         reals = [v for v in self.model_description.modelVariables if v.type == "Real"]
         in_names = list(inputs) if inputs is not None else [v.name for v in reals if v.causality == "input"]
         out_names = list(outputs) if outputs is not None else [v.name for v in reals if v.causality == "output"]
@@ -104,7 +105,7 @@ class FmuSlave(Slave):
         return variable
 
     def parameter_names(self) -> list[str]:
-        return [v.name for v in self.model_description.modelVariables if v.causality == "parameter"]
+        return self.description.parameter_names()
 
     # ------------------------------------------------------------------ life cycle
     def _on_log(self, env, instance, status, category, message):
@@ -174,78 +175,97 @@ class FmuSlave(Slave):
         except (TypeError, ValueError):
             raise SlaveError(f"{self.name}.{name}: value {value!r} is not a valid {variable.type}") from None
 
+    def _raw_functions(self) -> tuple:
+        """fmi2SetReal, fmi2GetReal and fmi2DoStep as the ctypes functions of the FMU's
+        shared library: the only place that reaches below fmpy's `FMU2Slave` methods.
+
+        fmpy loads the library as `FMU2Slave.dll` (a `ctypes.CDLL`, public) and gives each
+        FMI function found there its argument and result types; ctypes caches those function
+        objects on the CDLL, so ``dll.fmi2DoStep`` is the typed function fmpy itself calls.
+        Calling it directly skips fmpy's per-call wrapper (logging, exception on a bad
+        status); the callers check the status themselves (`_raise_status`).
+        """
+        dll = self._fmu.dll
+        functions = dll.fmi2SetReal, dll.fmi2GetReal, dll.fmi2DoStep
+        if any(f.argtypes is None for f in functions):  # not prepared by fmpy: refuse, do not guess
+            raise SlaveError(f"{self.name}: fmpy did not prepare the FMI functions of {self.path.name}")
+        return functions
+
     def _prepare_hot_path(self) -> None:
         n_in, n_out = len(self.inputs), len(self.outputs)
         self._in_vr = (ctypes.c_uint * max(n_in, 1))(*[self.variables[s.name].valueReference for s in self.inputs])
         self._out_vr = (ctypes.c_uint * max(n_out, 1))(*[self.variables[s.name].valueReference for s in self.outputs])
         self._in_buf = (ctypes.c_double * max(n_in, 1))()
         self._out_buf = (ctypes.c_double * max(n_out, 1))()
-        #: numpy views sharing the ctypes buffers (the master writes/reads them directly)
-        self.input_values = np.ctypeslib.as_array(self._in_buf)[:n_in]
-        self.output_values = np.ctypeslib.as_array(self._out_buf)[:n_out]
-        functions = self._fmu._functions
-        self._set_real = functions["fmi2SetReal"]
-        self._get_real = functions["fmi2GetReal"]
-        self._do_step = functions["fmi2DoStep"]
+        # numpy views sharing the ctypes buffers
+        self._input_values = np.ctypeslib.as_array(self._in_buf)[:n_in]
+        self._output_values = np.ctypeslib.as_array(self._out_buf)[:n_out]
+        self._set_real, self._get_real, self._do_step = self._raw_functions()
         self._component = self._fmu.component
         self._n_in, self._n_out = n_in, n_out
-        self.fetch_outputs()
+        self._fetch_outputs()
 
-    # ------------------------------------------------------------------ hot path
-    def raw_calls(self) -> tuple:
-        """What the master's hot loop needs to call the FMU without Python wrappers:
-        (component, fmi2SetReal, input vrs, n inputs, input buffer, fmi2DoStep,
-        fmi2GetReal, output vrs, n outputs, output buffer)."""
-        return (self._component, self._set_real, self._in_vr, self._n_in, self._in_buf, self._do_step,
-                self._get_real, self._out_vr, self._n_out, self._out_buf)
-
-    def bind_outputs(self, view: np.ndarray) -> None:
-        """Let fmi2GetReal write straight into `view` (a contiguous float64 slice of the
-        master's value vector, one element per output), so outputs need no copy."""
-        if view.shape != (self._n_out,) or view.dtype != np.float64 or not view.flags.c_contiguous:
-            raise ValueError(f"{self.name}: output view must be {self._n_out} contiguous float64 values")
-        if self._n_out:
-            view[:] = self.output_values
-            self._out_buf = view.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-            self._out_owner = view  # keeps the memory alive
-        self.output_values = view
-
-    def raise_status(self, function: str, status: int, current_time: float | None = None) -> None:
+    def _raise_status(self, function: str, status: int, current_time: float | None = None) -> None:
         """Raise the `SlaveError` for a failed raw call (status > fmi2Warning)."""
         message = self.last_error() or "no message logged"
         when = f" at t = {current_time:.6g} s" if current_time is not None else ""
         raise SlaveError(f"{self.name}: {function}{when} returned {_STATUS.get(status, status)}: {message}")
 
-    def push_inputs(self) -> None:
-        """Send `input_values` to the FMU (raw fmi2SetReal)."""
-        if self._n_in:
-            status = self._set_real(self._component, self._in_vr, self._n_in, self._in_buf)
-            if status > 1:
-                self.raise_status("fmi2SetReal", status)
-
-    def fetch_outputs(self) -> None:
-        """Read the FMU's outputs into `output_values` (raw fmi2GetReal)."""
+    def _fetch_outputs(self) -> None:
+        """Read the FMU's outputs into the output buffer (raw fmi2GetReal)."""
         if self._n_out:
             status = self._get_real(self._component, self._out_vr, self._n_out, self._out_buf)
             if status > 1:
-                self.raise_status("fmi2GetReal", status)
+                self._raise_status("fmi2GetReal", status)
 
-    def step_raw(self, current_time: float, step_size: float) -> None:
-        status = self._do_step(self._component, current_time, step_size, 1)
-        if status > 1:
-            self.raise_status("doStep", status, current_time)
+    def _bind_outputs(self, view: np.ndarray) -> None:
+        """Let fmi2GetReal write straight into `view` (a contiguous float64 slice of the
+        master's value vector, one element per output), so outputs need no copy."""
+        if self._n_out:
+            view[:] = self._output_values
+            self._out_buf = view.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+            self._out_owner = view  # keeps the memory alive
+        self._output_values = view
 
     # ------------------------------------------------------------------ Slave interface
+    def stepper(self, source: np.ndarray, input_index: np.ndarray, outputs: np.ndarray):
+        """The raw FMI calls on preallocated buffers (see `Slave.stepper`): the inputs are
+        gathered straight into the ctypes input buffer, fmi2GetReal writes into `outputs`,
+        and a step allocates nothing."""
+        check_stepper_arguments(self, source, input_index, outputs)
+        self._bind_outputs(outputs)
+        component, set_real, do_step, get_real = self._component, self._set_real, self._do_step, self._get_real
+        in_vr, n_in, in_buf, in_view = self._in_vr, self._n_in, self._in_buf, self._input_values
+        out_vr, n_out, out_buf = self._out_vr, self._n_out, self._out_buf
+        fail = self._raise_status
+
+        def step(t: float, h: float) -> None:
+            if n_in:
+                source.take(input_index, out=in_view)
+                if (status := set_real(component, in_vr, n_in, in_buf)) > 1:
+                    fail("fmi2SetReal", status, t)
+            if (status := do_step(component, t, h, 1)) > 1:
+                fail("doStep", status, t)
+            if n_out and (status := get_real(component, out_vr, n_out, out_buf)) > 1:
+                fail("fmi2GetReal", status, t)
+
+        return step
+
     def set_inputs(self, values: Sequence[float]) -> None:
-        self.input_values[:] = values
-        self.push_inputs()
+        self._input_values[:] = values
+        if self._n_in:
+            status = self._set_real(self._component, self._in_vr, self._n_in, self._in_buf)
+            if status > 1:
+                self._raise_status("fmi2SetReal", status)
 
     def do_step(self, current_time: float, step_size: float) -> None:
-        self.step_raw(current_time, step_size)
+        status = self._do_step(self._component, current_time, step_size, 1)
+        if status > 1:
+            self._raise_status("doStep", status, current_time)
 
     def get_outputs(self) -> Sequence[float]:
-        self.fetch_outputs()
-        return self.output_values
+        self._fetch_outputs()
+        return self._output_values
 
     def get_state(self):
         return self._fmu.getFMUstate()

@@ -21,10 +21,12 @@ Components without connected inputs (reference sources) are stepped last: an FMU
 output after doStep(t, h) belongs to t + h, so stepping a source last lets its consumers
 sample the reference at their step's start time t, in both modes.
 
-The hot loop allocates nothing: outputs live in one preallocated vector that each FMU's
-fmi2GetReal writes into directly; each slave's inputs are gathered with
-``ndarray.take(..., out=)`` straight into the FMU's ctypes input buffer. In Jacobi mode the
-inputs are gathered from a copy of the vector taken at the start of the macro step.
+Every slave is stepped through the function its `Slave.stepper` returns, bound once to
+one preallocated value vector (each slave's outputs are a slice of it); the master knows
+no slave type. The FMU slave's stepper gathers its inputs straight into the FMU's ctypes
+buffer and lets fmi2GetReal write into the vector, so the hot loop allocates nothing. In
+Jacobi mode the inputs are gathered from a copy of the vector taken at the start of the
+macro step.
 """
 from __future__ import annotations
 
@@ -37,8 +39,8 @@ from typing import Callable, Mapping, Optional
 
 import numpy as np
 
-from orchestrator.cosim.fmu_slave import FmuSlave
 from orchestrator.cosim.recorder import Recorder
+from orchestrator.cosim.result import RunOutcome, RunStatus
 from orchestrator.cosim.slave import Slave, SlaveError
 from orchestrator.cosim.system import ScenarioError, System
 from orchestrator.signals import Signal
@@ -94,6 +96,14 @@ class _Port:
 
 class _WallTimeLimitExceeded(Exception):
     """Raised inside `Master.run` when the run's wall-time limit is crossed."""
+
+
+class _Stopped(Exception):
+    """The hot loop ended early at simulated time `t` [s] because of `cause`."""
+
+    def __init__(self, t: float, cause: BaseException):
+        super().__init__(t, cause)
+        self.t, self.cause = float(t), cause
 
 
 class Master:
@@ -172,10 +182,12 @@ class Master:
         for k, (port_i, slot, start) in enumerate(constants):
             self.ports[port_i].input_index[slot] = position + k
             self.values[position + k] = start
-        for port in self.ports:  # FMUs write their outputs straight into the value vector
-            if isinstance(port.slave, FmuSlave):
-                port.slave.bind_outputs(self.values[port.output_start:port.output_stop])
         self._previous = np.empty_like(self.values)
+        # Jacobi: every slave reads the vector as it was at the start of the macro step
+        source = self._previous if system.mode == "jacobi" else self.values
+        self._steppers = [port.slave.stepper(source, port.input_index,
+                                             self.values[port.output_start:port.output_stop])
+                          for port in self.ports]
         missing = [r for r in recorded if r not in index]
         if missing:
             raise ScenarioError(f"{system.name}: cannot record {', '.join(missing)}: not an output")
@@ -183,70 +195,80 @@ class Master:
                                         0.0, signals[r].display_factor) for r in recorded]
         self.record_index = np.array([index[r] for r in recorded], dtype=np.intp)
 
-    def run(self, stop_time: float, recorder: Recorder, start_time: float = 0.0) -> dict:
+    def run(self, stop_time: float, recorder: Recorder, start_time: float = 0.0) -> RunOutcome:
         """Step from `start_time` to `stop_time` [s], recording every macro step.
 
-        Returns a dict with ``status`` ("completed", "interrupted at t = ...", or
-        "error at t = ...: message"), ``end_time_s`` and ``wall_time_s``. Never raises for
-        a slave error or Ctrl-C: the caller writes the summary either way.
+        Never raises for a slave error, the wall-time limit or Ctrl-C: the outcome says how
+        the run ended, and every sample up to there is in `recorder`.
         """
         h = self.macro_step
-        n_steps = int(round((stop_time - start_time) / h))
-        grid = start_time + h * np.arange(n_steps + 1)
-        values, previous = self.values, self._previous
-        jacobi = self.system.mode == "jacobi"
-        # per slave, everything the loop touches, bound once (no attribute lookups per step)
-        plan = []
+        grid = start_time + h * np.arange(int(round((stop_time - start_time) / h)) + 1)
         for port in self.ports:
-            slave = port.slave
-            fast = isinstance(slave, FmuSlave)
-            plan.append((port.every, port.every * h, port.input_index, port.output_start, port.output_stop, slave,
-                         slave.input_values if fast else None, slave.raw_calls() if fast else None))
-            values[port.output_start:port.output_stop] = slave.get_outputs()
-        row_index = self.record_index
-        status, t = "completed", start_time
+            self.values[port.output_start:port.output_stop] = port.slave.get_outputs()
         # Ctrl-C must not land inside an FMU call (a Python FMU would turn it into fmi2Fatal):
         # the handler only asks the loop to stop at the next macro step.
-        stop_requested = []
+        stop_requested: list = []
         previous_handler = None
         if threading.current_thread() is threading.main_thread():
             previous_handler = signal.signal(signal.SIGINT, lambda *_: stop_requested.append(True))
         wall_start = time.perf_counter()
-        next_progress = wall_start + 1.0
-        wall_deadline = math.inf if self.wall_time_limit is None else wall_start + self.wall_time_limit
+        status, message = RunStatus.COMPLETED, ""
+        try:
+            t = self._loop(grid, recorder, stop_time, stop_requested, wall_start)
+        except _Stopped as stopped:
+            t = stopped.t
+            status, message = self._classify(stopped.cause)
+        finally:
+            if previous_handler is not None:
+                signal.signal(signal.SIGINT, previous_handler)
+        wall = time.perf_counter() - wall_start
+        if self.progress is not None and wall > 1.0:
+            self.progress(t, stop_time)
+        return RunOutcome(status, t, wall, message, float(start_time))
+
+    def _classify(self, cause: BaseException) -> tuple[RunStatus, str]:
+        """Status and message of a run the loop left because of `cause`."""
+        if isinstance(cause, KeyboardInterrupt):
+            return RunStatus.INTERRUPTED, ""
+        if isinstance(cause, _WallTimeLimitExceeded):
+            return RunStatus.FAILED, f"wall-time limit of {self.wall_time_limit:g} s exceeded"
+        if isinstance(cause, (SlaveError, ScenarioError, OSError, ValueError)):
+            return RunStatus.FAILED, str(cause)
+        return RunStatus.FAILED, f"{type(cause).__name__}: {cause}"
+
+    def _loop(self, grid: np.ndarray, recorder: Recorder, stop_time: float, stop_requested: list,
+              wall_start: float) -> float:
+        """The hot loop over the macro steps of `grid`; returns the last time reached [s].
+
+        Raises `_Stopped` with the time and the cause when a step fails, the wall-time
+        limit is crossed or Ctrl-C was pressed. Everything it touches per step is bound to
+        a local name first; the recorder's block is filled in place and written as it fills.
+        """
+        h = self.macro_step
+        values, previous = self.values, self._previous
+        jacobi = self.system.mode == "jacobi"
+        plan = [(port.every, port.every * h, step) for port, step in zip(self.ports, self._steppers)]
+        row_index = self.record_index
         pacer, progress = self.pacer, self.progress
         block_time, row_values, block_rows = recorder.block_time, recorder.row_values, len(recorder.row_values)
+        next_progress = wall_start + 1.0
+        wall_deadline = math.inf if self.wall_time_limit is None else wall_start + self.wall_time_limit
+        t = grid[0]
         block_time[0] = t
         values.take(row_index, out=row_values[0])
         fill = 1
         if pacer is not None:
             pacer.start()
         try:
-            for k in range(n_steps):
+            for k in range(len(grid) - 1):
                 t = grid[k]
                 if stop_requested:
                     raise KeyboardInterrupt
                 if jacobi:
                     np.copyto(previous, values)
-                    inputs_from = previous
-                else:
-                    inputs_from = values
-                for every, step, index, start, stop, slave, in_view, raw in plan:
-                    if k % every:
-                        continue
-                    if raw is not None:  # an FMU: raw calls; fmi2GetReal writes into `values`
-                        comp, set_real, in_vr, n_in, in_buf, do_step, get_real, out_vr, n_out, out_buf = raw
-                        inputs_from.take(index, out=in_view)
-                        if n_in and (status_code := set_real(comp, in_vr, n_in, in_buf)) > 1:
-                            slave.raise_status("fmi2SetReal", status_code, t)
-                        if (status_code := do_step(comp, t, step, 1)) > 1:
-                            slave.raise_status("doStep", status_code, t)
-                        if n_out and (status_code := get_real(comp, out_vr, n_out, out_buf)) > 1:
-                            slave.raise_status("fmi2GetReal", status_code, t)
-                    else:
-                        slave.set_inputs(inputs_from[index])
-                        slave.do_step(t, step)
-                        values[start:stop] = slave.get_outputs()
+                for every, step_size, step in plan:
+                    if not k % every:
+                        step(t, step_size)
                 t = grid[k + 1]
                 if fill == block_rows:
                     recorder.write_block(fill)
@@ -263,20 +285,8 @@ class Master:
                     if now >= next_progress:
                         progress(t, stop_time)
                         next_progress = now + 0.2
-        except KeyboardInterrupt:
-            status = f"interrupted at t = {t:.6g} s"
-        except _WallTimeLimitExceeded:
-            status = f"error at t = {t:.6g} s: wall-time limit of {self.wall_time_limit:g} s exceeded"
-        except (SlaveError, ScenarioError, OSError, ValueError) as error:
-            status = f"error at t = {t:.6g} s: {error}"
-        except Exception as error:  # anything else still ends the run with its summary
-            status = f"error at t = {t:.6g} s: {type(error).__name__}: {error}"
+        except (Exception, KeyboardInterrupt) as cause:  # the run ends with its summary either way
+            raise _Stopped(t, cause) from cause
         finally:
             recorder.write_block(fill)
-            if previous_handler is not None:
-                signal.signal(signal.SIGINT, previous_handler)
-        wall = time.perf_counter() - wall_start
-        if self.progress is not None and wall > 1.0:
-            self.progress(t, stop_time)
-        return {"status": status, "end_time_s": float(t), "wall_time_s": wall,
-                "real_time_factor": (t - start_time) / wall if wall > 0 else math.inf}
+        return float(t)

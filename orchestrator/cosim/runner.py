@@ -5,52 +5,19 @@ is written however the run ends (completed, slave error, Ctrl-C).
 """
 from __future__ import annotations
 
-import json
-import math
 import platform
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping, Optional
-
-import numpy as np
 
 from orchestrator.cosim import metrics, plots
 from orchestrator.cosim.fmu_slave import FmuSlave
 from orchestrator.cosim.master import Master
 from orchestrator.cosim.recorder import Recorder
+from orchestrator.cosim.result import RunResult, write_json
 from orchestrator.cosim.slave import Slave, SlaveError
 from orchestrator.cosim.system import ScenarioError, System
 from orchestrator.paths import component_fmu_path
-from orchestrator.signals import Signal
-
-
-@dataclass
-class RunResult:
-    """A finished (or stopped) run.
-
-    Attributes
-    ----------
-    time : ndarray
-        Recorded times [s].
-    signals : dict of str -> ndarray
-        Every recorded signal in SI units, by reference ("inst.signal" or source name).
-    units : dict of str -> Signal
-    summary : dict
-        The content of ``summary.json``.
-    out_dir : Path
-    """
-
-    time: np.ndarray
-    signals: dict
-    units: dict
-    summary: dict
-    out_dir: Path
-    figures: list = field(default_factory=list)
-
-    @property
-    def completed(self) -> bool:
-        return self.summary["status"] == "completed"
 
 
 def versions() -> dict:
@@ -130,8 +97,6 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
     Errors in the scenario or in slave set-up raise (`ScenarioError`, `SlaveError`) before
     anything runs; errors while running end the run with a status in the summary.
     """
-    from orchestrator.cosim.pacing import RealTimePacer, realtime_scheduling
-
     replace = dict(replace or {})
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -141,22 +106,10 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
     if rt_priority and not (real_time or replace):
         raise ScenarioError("a real-time priority needs a paced run (real time or a HIL rig)")
     slaves = make_fmu_slaves(system, fmu_dir, replace)
-    pacer = None
     try:
-        # the rigs last: a rig's watchdog runs from its handshake, so nothing slow (FMU
-        # instantiation) may come between the handshake and the first COMMAND
-        for name, slave in sorted(slaves.items(), key=lambda item: item[0] in replace):
-            slave.setup(0.0, {} if name in replace else system.components[name].parameters)
-        master = Master(system, slaves, recorded_references(system), progress=progress,
-                        wall_time_limit=wall_time_limit)
-        if real_time or replace:
-            pacer = master.pacer = RealTimePacer(master.macro_step)
-        recorder = Recorder(out_dir / "results.csv", master.recorded_signals)
-        try:
-            with realtime_scheduling(rt_priority):
-                outcome = master.run(stop, recorder)
-        finally:
-            recorder.close()
+        master, recorder, outcome = _set_up_and_run(
+            system, slaves, replace, out_dir, stop, paced=real_time or bool(replace), rt_priority=rt_priority,
+            progress=progress, wall_time_limit=wall_time_limit)
     finally:
         for slave in slaves.values():
             try:
@@ -165,174 +118,69 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
                 pass
     data = recorder.data()
     refs = [s.name for s in master.recorded_signals]
-    signals = {ref: data[:, i + 1] for i, ref in enumerate(refs)}
-    units = {s.name: s for s in master.recorded_signals}
-    summary = {
-        "scenario": system.name,
-        "description": system.description,
-        "status": outcome["status"],
-        "stop_time_s": stop,
-        "end_time_s": outcome["end_time_s"],
-        "wall_time_s": outcome["wall_time_s"],
-        "real_time_factor": outcome["real_time_factor"],
-        "mode": system.mode,
-        "macro_step_s": master.macro_step,
-        "samples": int(data.shape[0]),
-        "versions": versions(),
-        "parameters": {n: c.parameters for n, c in system.components.items() if n not in replace},
-        "replaced_by_hil": sorted(replace),
-        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
-    summary.update(tracking_metrics(system, data[:, 0], signals, units))
-    summary.update(estimate_metrics(system, data[:, 0], signals, units))
-    summary.update(saturation_metrics(system, data[:, 0], signals, units))
-    if pacer is not None:
-        summary["real_time"] = {**pacer.summary(), "scheduling": f"SCHED_FIFO {rt_priority}" if rt_priority
-                                else "default"}
-    for slave in slaves.values():
-        statistics = getattr(slave, "statistics", None)
-        if callable(statistics):
-            summary.setdefault("hil", {})[slave.name] = statistics()
-    (out_dir / "summary.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
-    result = RunResult(data[:, 0], signals, units, summary, out_dir)
+    result = RunResult(outcome, data[:, 0], {ref: data[:, i + 1] for i, ref in enumerate(refs)},
+                       {s.name: s for s in master.recorded_signals}, out_dir)
+    result.summary = summary_of(system, master, result, stop, slaves, replace, rt_priority)
+    write_json(out_dir / "summary.json", result.summary)
     if plot and data.shape[0] > 1:
         result.figures = write_plots(system, result)
     return result
 
 
-def _after(time_s: np.ndarray, after: float) -> np.ndarray:
-    """Mask of the samples with t >= after (to 1 ps)."""
-    return time_s >= after - 1e-12
+def _set_up_and_run(system: System, slaves: dict, replace: Mapping[str, Slave], out_dir: Path, stop: float, *,
+                    paced: bool, rt_priority: int, progress, wall_time_limit) -> tuple:
+    """Set up the slaves (rigs last), wire the master, run it into ``results.csv``;
+    returns (master, recorder, outcome). The caller terminates the slaves."""
+    from orchestrator.cosim.pacing import RealTimePacer, realtime_scheduling
+
+    # the rigs last: a rig's watchdog runs from its handshake, so nothing slow (FMU
+    # instantiation) may come between the handshake and the first COMMAND
+    for name, slave in sorted(slaves.items(), key=lambda item: item[0] in replace):
+        slave.setup(0.0, {} if name in replace else system.components[name].parameters)
+    master = Master(system, slaves, recorded_references(system), progress=progress,
+                    wall_time_limit=wall_time_limit)
+    if paced:
+        master.pacer = RealTimePacer(master.macro_step)
+    recorder = Recorder(out_dir / "results.csv", master.recorded_signals)
+    try:
+        with realtime_scheduling(rt_priority):
+            outcome = master.run(stop, recorder)
+    finally:
+        recorder.close()
+    return master, recorder, outcome
 
 
-def _between(time_s: np.ndarray, window: tuple) -> np.ndarray:
-    """Mask of the samples with t0 <= t <= t1 (to 1 ps)."""
-    return (time_s >= window[0] - 1e-12) & (time_s <= window[1] + 1e-12)
-
-
-def _window_s(time_s: np.ndarray, after: float) -> list:
-    return [float(after), float(time_s[-1]) if time_s.size else None]
-
-
-def _unit_key(signal: Signal) -> str:
-    return signal.shown_unit.replace("/", "_per_")
-
-
-def tracking_metrics(system: System, time_s: np.ndarray, signals: dict, units: dict) -> dict:
-    """``tracking`` / ``pressure_tracking`` sections: rmse, max |e|, overshoot per tracked signal.
-
-    Keys carry the display unit (``rmse_deg``, ``rmse_bar``); metrics use the samples with
-    t >= `after` of the tracked entry (stated in ``window_s``). With an ``overshoot_window``
-    the overshoot is taken over that window only; with a ``hold_window`` [t0, t1] (a hold
-    of the reference) the entry adds ``hold_mean_error_<unit>`` = mean of r - y over it (the
-    offset) and ``hold_max_abs_error_<unit>`` = max |r - y| over it.
-    """
-    sections: dict = {}
-    for tracked in system.tracking:
-        measured = units[tracked.measured]
-        factor = measured.display_factor
-        unit = _unit_key(measured)
-        mask = _after(time_s, tracked.after)
-        r = signals[tracked.reference][mask] * factor
-        y = signals[tracked.measured][mask] * factor
-        in_window = _between(time_s, tracked.overshoot_window) if tracked.overshoot_window else mask
-        entry = {
-            f"rmse_{unit}": metrics.rmse(r, y),
-            f"max_abs_error_{unit}": metrics.max_abs_error(r, y),
-            "overshoot_pct": metrics.overshoot_pct(signals[tracked.reference][in_window] * factor,
-                                                   signals[tracked.measured][in_window] * factor),
-            "window_s": _window_s(time_s, tracked.after),
-            "reference": tracked.reference,
-            "measured": tracked.measured,
-        }
-        if tracked.overshoot_window:
-            entry["overshoot_window_s"] = list(tracked.overshoot_window)
-        if tracked.hold_window:
-            hold = _between(time_s, tracked.hold_window)
-            r_hold, y_hold = signals[tracked.reference][hold] * factor, signals[tracked.measured][hold] * factor
-            entry[f"hold_mean_error_{unit}"] = metrics.mean_error(r_hold, y_hold)
-            entry[f"hold_max_abs_error_{unit}"] = metrics.max_abs_error(r_hold, y_hold)
-            entry["hold_window_s"] = list(tracked.hold_window)
-        sections.setdefault(tracked.group, {})[tracked.name] = entry
-    for group in sections:
-        sections[group]["note"] = "metrics over window_s of each entry (samples with t >= window start)"
-    return sections
-
-
-def estimate_metrics(system: System, time_s: np.ndarray, signals: dict, units: dict) -> dict:
-    """``estimates`` section: one entry per ``[estimates.<name>]`` of the scenario.
-
-    Over the samples with t >= `after`, with theta(k) the row of the entry's signals at
-    sample k (display units) and theta_ref its ``reference`` (or, without one, the mean of
-    each signal over the window, written ``"reference": "window mean"``):
-
-    - ``parameter_rms_deviation``: sqrt(mean over samples and signals of (theta - theta_ref)^2),
-      `metrics.parameter_rms_deviation` (models.md A.9 "param RMS dev");
-    - ``max_abs_deviation``: max over samples and signals of |theta - theta_ref|;
-    - with a reference: ``relative_error_final`` = ||theta(end) - theta_ref|| / ||theta_ref||
-      and ``relative_error_max`` (its largest value in the window), and with a
-      ``settle_tolerance`` ``settling_time_s``, the first time from which that relative
-      error stays <= the tolerance to the end (`metrics.settling_time`; null: not settled).
-    """
-    entries: dict = {}
-    for section in system.estimates:
-        mask = _after(time_s, section.after)
-        theta = np.column_stack([signals[ref][mask] * units[ref].display_factor for ref in section.signals])
-        entry = {
-            "parameter_rms_deviation": metrics.parameter_rms_deviation(theta, section.reference),
-            "max_abs_deviation": metrics.max_abs_parameter_deviation(theta, section.reference),
-        }
-        if section.reference is not None and theta.shape[0]:
-            relative = metrics.relative_parameter_error(theta, section.reference)
-            entry["relative_error_final"] = float(relative[-1])
-            entry["relative_error_max"] = float(relative.max())
-            if section.settle_tolerance is not None:
-                settled = metrics.settling_time(time_s[mask], relative, section.settle_tolerance)
-                entry["settling_time_s"] = settled if math.isfinite(settled) else None
-                entry["settle_tolerance"] = section.settle_tolerance
-        if section.reference is not None:
-            entry["reference"], entry["reference_values"] = "given", list(section.reference)
-        else:
-            means = theta.mean(axis=0).tolist() if theta.shape[0] else [float("nan")] * theta.shape[1]
-            entry["reference"], entry["reference_values"] = "window mean", means
-        entry["window_s"] = _window_s(time_s, section.after)
-        entry["signals"] = list(section.signals)
-        entries[section.name] = entry
-    if not entries:
-        return {}
-    entries["note"] = ("over window_s: parameter_rms_deviation = sqrt(mean over samples and signals of "
-                       "(estimate - reference)^2); relative errors use Euclidean norms over the signals")
-    return {"estimates": entries}
-
-
-def saturation_metrics(system: System, time_s: np.ndarray, signals: dict, units: dict) -> dict:
-    """``saturation`` section: one entry per ``[saturation.<name>]`` of the scenario.
-
-    Over the samples with t >= `after`, on the signal in its display unit:
-    ``saturated_fraction`` (share of samples within `tolerance` of `low` or `high`,
-    `metrics.saturated_fraction`; default tolerance 1e-9 (high - low)) and
-    ``total_variation_<unit>`` = sum |u(k+1) - u(k)| (`metrics.total_variation`).
-    """
-    entries: dict = {}
-    for section in system.saturation:
-        signal = units[section.signal]
-        mask = _after(time_s, section.after)
-        u = signals[section.signal][mask] * signal.display_factor
-        tolerance = section.tolerance if section.tolerance is not None else 1e-9 * (section.high - section.low)
-        entries[section.name] = {
-            "saturated_fraction": metrics.saturated_fraction(u, section.low, section.high, tolerance),
-            f"total_variation_{_unit_key(signal)}": metrics.total_variation(u),
-            "low": section.low,
-            "high": section.high,
-            "tolerance": tolerance,
-            "window_s": _window_s(time_s, section.after),
-            "signal": section.signal,
-        }
-    if not entries:
-        return {}
-    entries["note"] = ("over window_s: saturated_fraction = share of samples at low or high (within tolerance); "
-                       "total_variation = sum of |u(k+1) - u(k)|")
-    return {"saturation": entries}
+def summary_of(system: System, master: Master, result: RunResult, stop: float, slaves: Mapping[str, Slave],
+               replace: Mapping[str, Slave], rt_priority: int) -> dict:
+    """The content of ``summary.json``: the run, its settings, versions, the metrics
+    sections (`orchestrator.cosim.metrics.summary_sections`), pacing and the statistics of
+    the slaves (a rig's under ``hil``)."""
+    outcome = result.outcome
+    summary = {
+        "scenario": system.name,
+        "description": system.description,
+        "status": outcome.describe(),
+        "stop_time_s": stop,
+        "end_time_s": outcome.end_time_s,
+        "wall_time_s": outcome.wall_time_s,
+        "real_time_factor": outcome.real_time_factor,
+        "mode": system.mode,
+        "macro_step_s": master.macro_step,
+        "samples": int(result.time.shape[0]),
+        "versions": versions(),
+        "parameters": {n: c.parameters for n, c in system.components.items() if n not in replace},
+        "replaced_by_hil": sorted(replace),
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    summary.update(metrics.summary_sections(system, result))
+    if master.pacer is not None:
+        summary["real_time"] = {**master.pacer.summary(),
+                                "scheduling": f"SCHED_FIFO {rt_priority}" if rt_priority else "default"}
+    for name, slave in slaves.items():
+        statistics = slave.statistics()
+        if statistics:
+            summary.setdefault("hil" if name in replace else "statistics", {})[slave.name] = statistics
+    return summary
 
 
 def write_plots(system: System, result: RunResult) -> list[Path]:
@@ -355,34 +203,3 @@ def write_plots(system: System, result: RunResult) -> list[Path]:
     return figures
 
 
-#: the summary.json sections that hold metrics
-SUMMARY_METRICS_GROUPS = ("tracking", "pressure_tracking", "estimates", "saturation")
-#: numbers in those sections that repeat the scenario's settings rather than measure the run
-_SETTINGS_KEYS = {"settle_tolerance", "low", "high", "tolerance"}
-
-
-def scalar_metrics(summary: dict) -> dict:
-    """Every number a run measured, flat: ``"tracking.joint1.rmse_deg" -> 0.75`` (the
-    metrics sections in order; the settings they repeat and lists left out)."""
-    found = {}
-    for group in SUMMARY_METRICS_GROUPS:
-        for name, entry in summary.get(group, {}).items():
-            if not isinstance(entry, dict):
-                continue
-            for key, value in entry.items():
-                if isinstance(value, str) and value in ("inf", "-inf", "nan"):
-                    value = float(value)
-                if isinstance(value, (int, float)) and not isinstance(value, bool) and key not in _SETTINGS_KEYS:
-                    found[f"{group}.{name}.{key}"] = float(value)
-    return found
-
-
-def json_safe(value):
-    """JSON has no inf/NaN: write them as strings."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    return value

@@ -37,7 +37,7 @@ from orchestrator.hil.protocol import (
     decode_message,
     encode_message,
 )
-from orchestrator.cosim.slave import Slave, SlaveError
+from orchestrator.cosim.slave import Slave, SlaveError, check_stepper_arguments
 from orchestrator.hil.schema import Schema
 from orchestrator.signals import Signal
 from orchestrator.signals import default_display
@@ -282,10 +282,31 @@ class HilSlave(Slave):
             raise SlaveError(
                 f"{self.name}: {len(values)} inputs given, the rig takes {len(self.inputs)}"
             )
-        for signal, value in zip(self.inputs, values):
-            if not abs(value) <= FLOAT32_MAX:
-                raise SlaveError(f"{self.name}: input {signal.name} = {value!r} is not a finite float32")
+        self._accept_inputs(values)
+
+    def _accept_inputs(self, values: tuple[float, ...]) -> None:
+        """Keep `values` (one float per input) for the next COMMAND, if each fits a float32."""
+        if not all(abs(value) <= FLOAT32_MAX for value in values):
+            for signal, value in zip(self.inputs, values):
+                if not abs(value) <= FLOAT32_MAX:
+                    raise SlaveError(f"{self.name}: input {signal.name} = {value!r} is not a finite float32")
         self._inputs = values
+
+    def stepper(self, source: np.ndarray, input_index: np.ndarray, outputs: np.ndarray):
+        """One exchange per call on buffers bound once (see `Slave.stepper`): the inputs are
+        gathered into a preallocated vector and sent as one COMMAND, the TELEMETRY's sensor
+        sample is written into `outputs`."""
+        check_stepper_arguments(self, source, input_index, outputs)
+        gathered = np.empty(len(input_index))
+        accept, exchange = self._accept_inputs, self.do_step
+
+        def step(t: float, h: float) -> None:
+            source.take(input_index, out=gathered)
+            accept(tuple(gathered.tolist()))
+            exchange(t, h)
+            outputs[:] = self._outputs
+
+        return step
 
     def do_step(self, current_time: float, step_size: float) -> None:
         """One COMMAND/TELEMETRY exchange, bounded by `reply_deadline`."""

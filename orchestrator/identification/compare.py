@@ -181,6 +181,28 @@ def identify(training: IoData, validation: IoData, methods: Sequence[str] = DEFA
     -------
     IdentificationResult
     """
+    _check_inputs(training, validation, methods)
+    fitted, details = _fit(training, methods, settings, progress)
+    models, metrics = {}, {}
+    for name in METHODS:
+        if name not in methods:
+            continue
+        model, seconds = fitted[name]
+        on_validation, on_training = evaluate(model, validation), evaluate(model, training)
+        models[name] = model
+        metrics[name] = {
+            "val_sim_fit_pct": on_validation["sim_fit_pct"],
+            "val_one_step_rmse_deg": on_validation["one_step_rmse_deg"],
+            "val_sim_rmse_deg": on_validation["sim_rmse_deg"],
+            "train_sim_fit_pct": on_training["sim_fit_pct"],
+            "train_sim_fitness": on_training["sim_fitness"],
+            "fit_time_s": seconds,
+        }
+    return IdentificationResult(models, metrics, training, validation, settings,
+                                {k: v for k, v in details.items() if k in methods})
+
+
+def _check_inputs(training: IoData, validation: IoData, methods: Sequence[str]) -> None:
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
         raise ValueError(f"unknown or no methods {unknown or list(methods)}; choose from {METHODS}")
@@ -191,14 +213,19 @@ def identify(training: IoData, validation: IoData, methods: Sequence[str] = DEFA
     if t0 < v1 and v0 < t1:
         raise ValueError(f"training {(t0, t1)} s and validation {(v0, v1)} s overlap")
 
+
+def _fit(training: IoData, methods: Sequence[str], s: IdentificationSettings,
+         progress: MethodProgress | None) -> tuple[dict, dict]:
+    """Fit every model `methods` need on `training`, those they start from included (LS-ARX
+    for OE-ARX, the GA for GA+LM, NNARX for the other networks if so set); returns
+    (method -> (model, fit time [s]), method -> details)."""
+    fitted: dict[str, tuple[Model, float]] = {}
+    details: dict[str, dict] = {}
+
     def report(method):
         if progress is None:
             return None
         return lambda done, total, status: progress(method, done, total, status)
-
-    s = settings
-    fitted: dict[str, tuple[Model, float]] = {}   # method -> (model, fit time [s])
-    details: dict[str, dict] = {}
 
     def timed(fit):
         started = time.perf_counter()
@@ -232,24 +259,7 @@ def identify(training: IoData, validation: IoData, methods: Sequence[str] = DEFA
                 start = dict(random_starts=s.nn_random_starts)
             fitted[structure] = timed(lambda: train_neural(training, structure, progress=report(structure),
                                                            **start, **network))
-
-    models, metrics = {}, {}
-    for name in METHODS:
-        if name not in methods:
-            continue
-        model, seconds = fitted[name]
-        on_validation, on_training = evaluate(model, validation), evaluate(model, training)
-        models[name] = model
-        metrics[name] = {
-            "val_sim_fit_pct": on_validation["sim_fit_pct"],
-            "val_one_step_rmse_deg": on_validation["one_step_rmse_deg"],
-            "val_sim_rmse_deg": on_validation["sim_rmse_deg"],
-            "train_sim_fit_pct": on_training["sim_fit_pct"],
-            "train_sim_fitness": on_training["sim_fitness"],
-            "fit_time_s": seconds,
-        }
-    return IdentificationResult(models, metrics, training, validation, settings,
-                                {k: v for k, v in details.items() if k in methods})
+    return fitted, details
 
 
 def _interval(data: IoData) -> tuple[float, float]:

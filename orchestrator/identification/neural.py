@@ -332,19 +332,7 @@ def train_neural(data: IoData, structure: str = "nnarx", hidden_units: int = 5,
         na, nb, nk = initial.na, initial.nb, initial.nk
     network = _Network(structure, hidden_units, hidden_activation, bias, na, nb, nk)
     require_identifiable(data, network.n_parameters, network.max_lag, structure)
-    starts = []
-    if initial is not None:
-        u_scale, y_scale = initial.u_scale, initial.y_scale
-        starts.append(_start_from(network, initial))
-    else:
-        u_scale, y_scale = 0.5, float(np.std(data.y))
-        if y_scale == 0.0:
-            raise ValueError(f"{structure}: output y is constant ({data.y[0]} deg): "
-                             "nothing to fit and no output scale")
-    if random_starts < 0 or (random_starts == 0 and not starts):
-        raise ValueError(f"random_starts must be >= 1 without an initial model, got {random_starts}")
-    rng = np.random.default_rng(seed)
-    starts += [rng.normal(0.0, initial_std, network.n_parameters) for _ in range(random_starts)]
+    starts, u_scale, y_scale = _starts_and_scales(network, data, initial, random_starts, initial_std, seed)
     u_s, y_s = data.u / u_scale, data.y / y_scale
 
     total = max_nfev * len(starts)
@@ -373,6 +361,26 @@ def train_neural(data: IoData, structure: str = "nnarx", hidden_units: int = 5,
     w1, b1, w2, b2 = network.unpack(best.x)
     return NeuralModel(structure, w1.copy(), b1.copy(), w2.copy(), b2, hidden_activation,
                        u_scale, y_scale, na, nb, nk, data.sample_time)
+
+
+def _starts_and_scales(network: _Network, data: IoData, initial: NeuralModel | None, random_starts: int,
+                       initial_std: float, seed: int | None) -> tuple[list, float, float]:
+    """The initial weight vectors of `train_neural` (`initial`'s first, then `random_starts`
+    draws from N(0, initial_std^2)) and the input and output scales [V], [deg]."""
+    starts = []
+    if initial is not None:
+        u_scale, y_scale = initial.u_scale, initial.y_scale
+        starts.append(_start_from(network, initial))
+    else:
+        u_scale, y_scale = 0.5, float(np.std(data.y))
+        if y_scale == 0.0:
+            raise ValueError(f"{network.structure}: output y is constant ({data.y[0]} deg): "
+                             "nothing to fit and no output scale")
+    if random_starts < 0 or (random_starts == 0 and not starts):
+        raise ValueError(f"random_starts must be >= 1 without an initial model, got {random_starts}")
+    rng = np.random.default_rng(seed)
+    starts += [rng.normal(0.0, initial_std, network.n_parameters) for _ in range(random_starts)]
+    return starts, u_scale, y_scale
 
 
 def _start_from(network: _Network, initial: NeuralModel) -> np.ndarray:

@@ -7,7 +7,6 @@ pure function of the runs' summaries by run name.
 from __future__ import annotations
 
 import importlib
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -69,22 +68,24 @@ def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True) ->
     Claims are judged only if every run completed; otherwise ``claims`` is empty and
     ``status`` names the runs that did not.
     """
-    from orchestrator.cosim.runner import json_safe, run_system
+    from orchestrator.cosim.result import write_json
+    from orchestrator.cosim.runner import run_system
     from orchestrator.cosim.system import load_scenario
 
     module = report_module(name)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    summaries, runs = {}, {}
+    summaries, runs, failed = {}, {}, []
     for run, (scenario, overrides) in module.RUNS.items():
         system = load_scenario(scenario)
         for target, value in overrides.items():
             system.set_parameter(target, value)
         result = run_system(system, out_dir / run, fmu_dir, plot=plot)
         summaries[run] = result.summary
-        runs[run] = {"scenario": scenario, "overrides": dict(overrides), "status": result.summary["status"],
+        runs[run] = {"scenario": scenario, "overrides": dict(overrides), "status": result.outcome.describe(),
                      "summary": str(out_dir / run / "summary.json")}
-    failed = [s for s, run in runs.items() if run["status"] != "completed"]
+        if not result.completed:
+            failed.append(run)
     claims = [] if failed else module.evaluate(summaries)
     report = {
         "report": name,
@@ -93,5 +94,5 @@ def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True) ->
         "scenarios": runs,
         "claims": [asdict(c) for c in claims],
     }
-    (out_dir / REPORT_JSON).write_text(json.dumps(json_safe(report), indent=2) + "\n")
+    write_json(out_dir / REPORT_JSON, report)
     return report

@@ -13,7 +13,7 @@ scheduler the user names), writes each run's files as it finishes, and aggregate
 
 A run's key is the SHA-256 of the scenario file, the fixed overrides, the run's
 parameters, the stop time, the project version and the content of the FMUs it uses
-(`orchestrator.sweep.spec.Run.key`, `fmu_content_digest`).
+(`orchestrator.sweep.spec.Run.key`, `orchestrator.fmi.model_description.FmuDescription.content_digest`).
 A folder whose ``record.json`` holds that key is a finished run: running the same
 command again skips it (failed runs too, unless ``retry_failed``). A record is written
 only once the run's files are in place, so an interrupted sweep keeps every run that
@@ -23,24 +23,23 @@ from __future__ import annotations
 
 import copy
 import csv
-import hashlib
 import io
 import json
 import logging
 import os
-import re
 import signal
 import sys
 import threading
 import time
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, TextIO
 
 from fmus.common.files import write_atomically
-from orchestrator.cosim.runner import json_safe, scalar_metrics
+from orchestrator.cosim.metrics import scalar_metrics
+from orchestrator.cosim.result import write_json
 from orchestrator.cosim.system import ScenarioError, System, load_scenario
+from orchestrator.fmi.model_description import FmuDescription
 from orchestrator.paths import component_fmu_path
 from orchestrator.sweep.spec import SweepSpec, SweepSpecError
 from orchestrator.sweep.worker import RunTask, SentFile, execute_run
@@ -74,17 +73,14 @@ class SweepResult:
         return [row for row in self.rows if row["status"] == "failed"]
 
 
-#: parameters that name a data file the run reads, by FMU model: the file goes to the
-#: workers with the run (they may not see the client's file system)
-FILE_PARAMETERS = {"SignalSource": ("file",), "PdFfPwmController": ("trajectory_file",)}
-
-
-def run_input_files(system: System, parameters: dict) -> dict:
-    """Target -> path of every data file a run with `parameters` reads (`FILE_PARAMETERS`;
-    a name that is no file is left to the run, which reports it)."""
+def run_input_files(system: System, descriptions: dict, parameters: dict) -> dict:
+    """Target -> path of every data file a run with `parameters` reads: the value of each
+    file parameter its FMUs declare (`FmuDescription.file_parameters`), so the file goes to
+    the workers with the run (they may not see the client's file system). A value that
+    names no file is left to the run, which reports it."""
     files = {}
     for name, component in system.components.items():
-        for parameter in FILE_PARAMETERS.get(Path(component.fmu).stem, ()):
+        for parameter in descriptions[name].file_parameters():
             target = f"{name}.{parameter}"
             value = parameters.get(target, component.parameters.get(parameter))
             if isinstance(value, str) and value and Path(value).is_file():
@@ -92,52 +88,30 @@ def run_input_files(system: System, parameters: dict) -> dict:
     return files
 
 
-def component_fmu_paths(system: System, fmu_dir: Path) -> dict:
-    """Component name -> the FMU file it uses (as `orchestrator.cosim.runner.make_fmu_slaves` finds it)."""
-    paths = {}
+def component_fmus(system: System, fmu_dir: Path) -> dict:
+    """Component name -> `FmuDescription` of the FMU file it uses (as
+    `orchestrator.cosim.runner.make_fmu_slaves` finds it)."""
+    descriptions = {}
     for name, component in system.components.items():
         path = component_fmu_path(component.fmu, fmu_dir)
         if not path.is_file():
             raise SweepError(f"FMU not found: {path} (run `pamcosim build`)")
-        paths[name] = path
-    return paths
+        descriptions[name] = FmuDescription(path)
+    return descriptions
 
 
-_BUILD_STAMPS = re.compile(rb'\s(guid|generationDateAndTime)="[^"]*"')
-
-
-def fmu_content_digest(path: Path) -> str:
-    """SHA-256 of everything in an FMU that decides what it computes: every member's bytes,
-    with the two build stamps of modelDescription.xml (guid, generationDateAndTime) left
-    out, so rebuilding unchanged sources gives the same digest and any change another."""
-    digest = hashlib.sha256()
-    with zipfile.ZipFile(path) as archive:
-        for name in sorted(archive.namelist()):
-            content = archive.read(name)
-            if name == "modelDescription.xml":
-                content = _BUILD_STAMPS.sub(b"", content)
-            digest.update(f"{name}\0{len(content)}\0".encode())
-            digest.update(content)
-    return digest.hexdigest()
-
-
-def check_targets(system: System, fmu_paths: dict, targets: list) -> None:
+def check_targets(system: System, descriptions: dict, targets: list) -> None:
     """Every swept or fixed INSTANCE.PARAM must name a component and one of its FMU's
     parameters (checked here once, not found out by every run)."""
-    from fmpy import read_model_description
-
-    parameters = {}
     for target in targets:
         instance, _, parameter = target.partition(".")
         if instance not in system.components:
             raise SweepError(f"{target}: unknown instance {instance!r} "
                              f"(instances: {', '.join(sorted(system.components))})")
-        if instance not in parameters:
-            md = read_model_description(str(fmu_paths[instance]))
-            parameters[instance] = {v.name for v in md.modelVariables if v.causality in ("parameter", "input")}
-        if parameter not in parameters[instance]:
+        settable = descriptions[instance].settable_names()
+        if parameter not in settable:
             raise SweepError(f"{target}: {instance} ({system.components[instance].fmu}) has no parameter "
-                             f"{parameter!r} (parameters: {', '.join(sorted(parameters[instance]))})")
+                             f"{parameter!r} (parameters: {', '.join(sorted(settable))})")
 
 
 def read_record(folder: Path, key: str) -> Optional[dict]:
@@ -167,7 +141,7 @@ def store_outcome(folder: Path, run, outcome: dict) -> dict:
         "worker": outcome["worker"],
         "files": sorted(outcome["files"]),
     }
-    write_atomically(folder / RECORD, (json.dumps(json_safe(record), indent=2) + "\n").encode())
+    write_json(folder / RECORD, record)
     return record
 
 
@@ -318,20 +292,9 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
     except ScenarioError as error:
         raise SweepError(str(error)) from None
     runs = spec.runs()
-    fmu_paths = component_fmu_paths(system, fmu_dir)
-    check_targets(system, fmu_paths, list(spec.fixed) + spec.targets())
-    scenario_text = system.path.read_text() if system.path else repr(system)
-    # the FMUs' content is part of what a run depends on: a changed model is a new run
-    fmu_digests = {name: fmu_content_digest(path) for name, path in sorted(fmu_paths.items())}
-    version = project_version()
-    sent: dict = {}  # path -> SentFile, each data file read once
-    inputs = []
-    for run in runs:
-        files = run_input_files(system, run.parameters)
-        inputs.append({target: sent.setdefault(path, SentFile.read(path)) for target, path in files.items()})
-    keys = [run.key(scenario_text, spec.fixed, spec.stop_time, version, fmu_digests,
-                    {target: file.sha256 for target, file in run_inputs.items()})
-            for run, run_inputs in zip(runs, inputs)]
+    descriptions = component_fmus(system, fmu_dir)
+    check_targets(system, descriptions, list(spec.fixed) + spec.targets())
+    keys, inputs = run_keys(spec, system, descriptions, runs)
     out_dir = Path(out_dir)
     runs_dir = out_dir / "runs"
     records, pending = {}, []
@@ -341,43 +304,19 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
             records[key] = dict(record, from_previous=True)
         else:
             pending.append((run, key, run_inputs))
-    interrupted, lost = False, {}
-    cluster_info = None
+    interrupted, lost, cluster_info = False, {}, None
     if pending:
-        runs_dir.mkdir(parents=True, exist_ok=True)
-        blobs = {path: SentFile.read(path) for path in set(fmu_paths.values())}
-        fmus = {name: blobs[path] for name, path in fmu_paths.items()}
-        bar = SweepProgress(len(pending), len(records), sys.stderr) if progress else None
-        try:
-            client, cluster = start_client(workers, scheduler, len(pending))
-        except KeyboardInterrupt:
-            raise SweepError("interrupted while starting the cluster; no run was started") from None
-        try:
-            cluster_info = check_workers(client, scheduler, version)
-            tasks = [(run, RunTask(key, system, run.parameters, spec.stop_time, run_plots, spec.run_timeout,
-                                   run_inputs)) for run, key, run_inputs in pending]
-            interrupted = execute_runs(client, tasks, fmus, runs_dir, records, lost, bar)
-        finally:
-            if bar:
-                bar.close()
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        interrupted, cluster_info = execute_pending(pending, system, spec, descriptions, runs_dir, records, lost,
+                                                    workers=workers, scheduler=scheduler, run_plots=run_plots,
+                                                    progress=progress)
     rows = aggregate_rows(runs, keys, records, lost)
-    totals = {
-        "runs": len(runs),
-        "completed": sum(row["status"] == "completed" for row in rows),
-        "failed": sum(row["status"] == "failed" for row in rows),
-        "not_run": sum(row["status"] == "not run" for row in rows),
-        "from_previous": sum(bool(row["from_previous"]) for row in rows),
-        "executed_now": sum(row["status"] != "not run" and not row["from_previous"] for row in rows),
-        "wall_time_s": time.perf_counter() - started,
-    }
+    totals = sweep_totals(rows, time.perf_counter() - started)
     write_csv(out_dir / "sweep.csv", rows, spec)
-    sweep_json = {
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json(out_dir / "sweep.json", {
         "spec": spec.as_dict(),
         "scenario_file": str(system.path) if system.path else None,
-        "version": version,
+        "version": project_version(),
         "cluster": cluster_info,
         "interrupted": interrupted,
         "totals": totals,
@@ -385,15 +324,70 @@ def run_sweep(spec: SweepSpec, out_dir: Path, fmu_dir: Path, *, system: Optional
                       "status": row["status"], "error": row["error"]}
                      for row in rows if row["status"] == "failed"],
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_atomically(out_dir / "sweep.json", (json.dumps(json_safe(sweep_json), indent=2) + "\n").encode())
+    })
     result = SweepResult(out_dir, rows, totals, interrupted)
     if plot:
         from orchestrator.sweep.figures import sweep_figures
 
         result.figures = sweep_figures(spec, rows, metric_columns(rows), out_dir)
     return result
+
+
+def run_keys(spec: SweepSpec, system: System, descriptions: dict, runs: list) -> tuple[list, list]:
+    """Per run, its key (`orchestrator.sweep.spec.Run.key`) and the data files it reads
+    (target -> `SentFile`, each file read once)."""
+    scenario_text = system.path.read_text() if system.path else repr(system)
+    # the FMUs' content is part of what a run depends on: a changed model is a new run
+    fmu_digests = {name: fmu.content_digest() for name, fmu in sorted(descriptions.items())}
+    version = project_version()
+    sent: dict = {}  # path -> SentFile
+    inputs = []
+    for run in runs:
+        files = run_input_files(system, descriptions, run.parameters)
+        inputs.append({target: sent.setdefault(path, SentFile.read(path)) for target, path in files.items()})
+    keys = [run.key(scenario_text, spec.fixed, spec.stop_time, version, fmu_digests,
+                    {target: file.sha256 for target, file in run_inputs.items()})
+            for run, run_inputs in zip(runs, inputs)]
+    return keys, inputs
+
+
+def execute_pending(pending: list, system: System, spec: SweepSpec, descriptions: dict, runs_dir: Path,
+                    records: dict, lost: dict, *, workers, scheduler, run_plots: bool,
+                    progress: bool) -> tuple[bool, dict]:
+    """Run the `pending` (run, key, inputs) on a Dask cluster, storing each outcome as it
+    comes (`execute_runs`); returns (interrupted, the cluster as recorded in sweep.json)."""
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    blobs = {fmu.path: SentFile.read(fmu.path) for fmu in descriptions.values()}
+    fmus = {name: blobs[fmu.path] for name, fmu in descriptions.items()}
+    bar = SweepProgress(len(pending), len(records), sys.stderr) if progress else None
+    try:
+        client, cluster = start_client(workers, scheduler, len(pending))
+    except KeyboardInterrupt:
+        raise SweepError("interrupted while starting the cluster; no run was started") from None
+    try:
+        cluster_info = check_workers(client, scheduler, project_version())
+        tasks = [(run, RunTask(key, system, run.parameters, spec.stop_time, run_plots, spec.run_timeout,
+                               run_inputs)) for run, key, run_inputs in pending]
+        return execute_runs(client, tasks, fmus, runs_dir, records, lost, bar), cluster_info
+    finally:
+        if bar:
+            bar.close()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def sweep_totals(rows: list, wall_time_s: float) -> dict:
+    """The ``totals`` of sweep.json: runs by status, from earlier invocations, done now."""
+    return {
+        "runs": len(rows),
+        "completed": sum(row["status"] == "completed" for row in rows),
+        "failed": sum(row["status"] == "failed" for row in rows),
+        "not_run": sum(row["status"] == "not run" for row in rows),
+        "from_previous": sum(bool(row["from_previous"]) for row in rows),
+        "executed_now": sum(row["status"] != "not run" and not row["from_previous"] for row in rows),
+        "wall_time_s": wall_time_s,
+    }
 
 
 def aggregate_rows(runs, keys, records: dict, lost: dict) -> list:

@@ -108,7 +108,7 @@ def execute_run(task: RunTask, fmus: dict) -> dict:
             if result.completed:
                 status = "completed"
             else:
-                error = summary["status"]
+                error = result.outcome.describe()
         except Exception as exception:  # a bad value, an FMU that refuses: recorded, not raised
             error = f"{type(exception).__name__}: {exception}"
             if not isinstance(exception, (ValueError, RuntimeError)):  # not a ScenarioError/SlaveError: a bug
