@@ -2,7 +2,9 @@
 
 Runs ``--periods`` periods (default 10,000) at ``--rate`` Hz (default 200):
 each period one COMMAND/TELEMETRY exchange through `HilSlave`, then
-`RealTimePacer.wait_next`. The emulator runs as a subprocess, as in a real
+`RealTimePacer.wait_next`. The exchange goes the master's way, through the function
+`HilSlave.stepper` returns (``--path stepper``, default), or through the generic
+``set_inputs`` / ``do_step`` / ``get_outputs`` calls (``--path calls``). The emulator runs as a subprocess, as in a real
 HIL run. Prints ``name = value`` lines:
 
 * ``overruns``: periods whose exchange ended after the period's deadline;
@@ -12,7 +14,7 @@ HIL run. Prints ``name = value`` lines:
 * the link counters and the emulator's own control-loop timing (``rig_*``).
 
 Usage: ``PYTHONPATH=. python benchmarks/hil_timing.py [--periods N] [--rate HZ]
-[--plant SPEC] [--port pty|socket://127.0.0.1:0] [--rt-priority P]``
+[--plant SPEC] [--port pty|socket://127.0.0.1:0] [--rt-priority P] [--path stepper|calls]``
 """
 from __future__ import annotations
 
@@ -21,7 +23,10 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
+
+import numpy as np
 
 from orchestrator.cosim.pacing import RealTimePacer, use_realtime_scheduling
 from orchestrator.hil.rig import load_plant
@@ -42,6 +47,8 @@ def main(argv=None) -> int:
         "--rt-priority", type=int, default=0,
         help="run master and emulator under SCHED_FIFO with this priority (needs root)",
     )
+    parser.add_argument("--path", choices=("stepper", "calls"), default="stepper",
+                        help="how the master side steps the slave (default: stepper, as the master does)")
     args = parser.parse_args(argv)
     period = 1.0 / args.rate
     plant = load_plant(args.plant)
@@ -58,17 +65,27 @@ def main(argv=None) -> int:
     pacer = RealTimePacer(period)
     load_before = os.getloadavg()[0]
     fault = "none"
+    exchange_s: list = []
     try:
         slave.setup(0.0, {})
         if args.rt_priority:  # after the emulator started: a child would inherit it
             refused = use_realtime_scheduling(args.rt_priority)
             if refused:
                 parser.error(refused)
+        n_in, n_out = len(slave.inputs), len(slave.outputs)
+        values = np.zeros(n_in + n_out)
+        values[:n_in] = plant.safe_inputs
+        step = slave.stepper(values, np.arange(n_in), values[n_in:])
         pacer.start()
         for k in range(args.periods):
-            slave.set_inputs(plant.safe_inputs)
-            slave.do_step(k * period, period)
-            slave.get_outputs()
+            started = time.perf_counter()
+            if args.path == "stepper":
+                step(k * period, period)
+            else:
+                slave.set_inputs(plant.safe_inputs)
+                slave.do_step(k * period, period)
+                slave.get_outputs()
+            exchange_s.append(time.perf_counter() - started)
             pacer.wait_next()
     except HilLinkError as error:
         fault = error.fault
@@ -81,8 +98,10 @@ def main(argv=None) -> int:
     rig_stats = next(event for event in reversed(rig) if event["event"] == "stats")
     timing = pacer.summary()
     link = slave.stats.summary()
+    exchange_ms = np.asarray(exchange_s) * 1e3
     results = {
         "plant": args.plant,
+        "path": args.path,
         "port": args.port,
         "rt_priority": args.rt_priority,
         "rate_hz": args.rate,
@@ -97,6 +116,8 @@ def main(argv=None) -> int:
         "round_trip_p50_ms": link["round_trip_p50_ms"],
         "round_trip_p99_ms": link["round_trip_p99_ms"],
         "round_trip_max_ms": link["round_trip_max_ms"],
+        "exchange_p50_ms": float(np.percentile(exchange_ms, 50)) if exchange_ms.size else float("nan"),
+        "exchange_p99_ms": float(np.percentile(exchange_ms, 99)) if exchange_ms.size else float("nan"),
         "retransmissions": link["retransmissions"],
         "lost_steps": link["lost_steps"],
         "late_frames": link["late_frames"],

@@ -24,7 +24,6 @@ import heapq
 import importlib
 import json
 import math
-import random
 import sys
 import threading
 import time
@@ -49,7 +48,7 @@ from orchestrator.hil.protocol import (
     encode_message,
 )
 from orchestrator.cosim.pacing import RealTimePacer
-from orchestrator.hil.faults import FaultSpec
+from orchestrator.hil.faults import FaultInjector, FaultSpec
 from orchestrator.hil.link import PtyLink, SocketLink
 from orchestrator.hil.schema import Schema
 
@@ -209,23 +208,7 @@ class RigEmulator:
         self.counters = RigCounters()
         self.schema = plant.schema
         self._events = events or _print_event
-        self._random = random.Random(seed)
-        self._rx_rates = {"drop": 0.0, "corrupt": 0.0}
-        self._tx_rates = {"drop": 0.0, "corrupt": 0.0, "delay": 0.0}
-        self._delay_s = 0.0
-        self._timed_faults: list[FaultSpec] = []
-        for fault in faults:
-            if fault.kind in ("drop", "corrupt"):
-                if fault.direction in ("rx", "both"):
-                    self._rx_rates[fault.kind] = fault.rate
-                if fault.direction in ("tx", "both"):
-                    self._tx_rates[fault.kind] = fault.rate
-            elif fault.kind == "delay":
-                self._tx_rates["delay"] = fault.rate
-                self._delay_s = fault.ms * 1e-3
-            else:
-                self._timed_faults.append(fault)
-        self._timed_faults.sort(key=lambda f: f.after)
+        self._faults = FaultInjector(faults, seed, self.counters)
         self._text = self.schema.canonical_text()
         self._decoder = FrameDecoder()
         self._rx_pending = bytearray()
@@ -322,8 +305,7 @@ class RigEmulator:
         if self._first_session_tick is None:
             return
         elapsed = (self._tick - self._first_session_tick) * self.tick_s
-        while self._timed_faults and self._timed_faults[0].after <= elapsed:
-            fault = self._timed_faults.pop(0)
+        for fault in self._faults.due(elapsed):
             self.report("fault_injected", kind=fault.kind, after_s=fault.after)
             if fault.kind == "stall":
                 self._stalled_until_tick = self._tick + fault.duration / self.tick_s
@@ -347,12 +329,9 @@ class RigEmulator:
             encoded = bytes(self._rx_pending[: end + 1])
             del self._rx_pending[: end + 1]
             if len(encoded) > 1:  # not a bare delimiter
-                if self._random.random() < self._rx_rates["drop"]:
-                    self.counters.rx_dropped += 1
+                encoded = self._faults.received(encoded)
+                if encoded is None:
                     continue
-                if self._random.random() < self._rx_rates["corrupt"]:
-                    self.counters.rx_corrupted += 1
-                    encoded = self._flip_bit(encoded)
             for frame in self._decoder.feed(encoded):
                 try:
                     message = decode_message(frame)
@@ -456,18 +435,10 @@ class RigEmulator:
     def _send(self, message: Message, seq: int) -> None:
         if self.stalled:
             return  # a stalled rig sends nothing
-        encoded = encode_message(message, seq)
-        if self._random.random() < self._tx_rates["drop"]:
-            self.counters.tx_dropped += 1
+        encoded, delay_s = self._faults.sent(encode_message(message, seq))
+        if encoded is None:
             return
-        if self._random.random() < self._tx_rates["corrupt"]:
-            self.counters.tx_corrupted += 1
-            encoded = self._flip_bit(encoded)
-        due = time.perf_counter() + self.latency_s
-        if self._random.random() < self._tx_rates["delay"]:
-            self.counters.tx_delayed += 1
-            due += self._delay_s
-        due = max(due, self._last_tx_due)  # a serial line keeps the order
+        due = max(time.perf_counter() + self.latency_s + delay_s, self._last_tx_due)  # a serial line keeps the order
         self._last_tx_due = due
         self._tx_order += 1
         heapq.heappush(self._tx_queue, (due, self._tx_order, encoded))
@@ -480,12 +451,6 @@ class RigEmulator:
                 self.counters.tx_frames += 1
             else:
                 self.counters.tx_blocked += 1
-
-    def _flip_bit(self, encoded: bytes) -> bytes:
-        damaged = bytearray(encoded)
-        position = self._random.randrange(len(damaged) * 8)
-        damaged[position // 8] ^= 1 << (position % 8)
-        return bytes(damaged)
 
     def report(self, name: str, **fields) -> None:
         """Emit event `name` (see the module docstring) with `fields`."""
