@@ -237,11 +237,11 @@ class FmuSlave(Slave):
         component, set_real, do_step, get_real = self._component, self._set_real, self._do_step, self._get_real
         in_vr, n_in, in_buf, in_view = self._in_vr, self._n_in, self._in_buf, self._input_values
         out_vr, n_out, out_buf = self._out_vr, self._n_out, self._out_buf
-        fail = self._raise_status
+        fail, take = self._raise_status, source.take
 
         def step(t: float, h: float) -> None:
             if n_in:
-                source.take(input_index, out=in_view)
+                take(input_index, out=in_view)
                 if (status := set_real(component, in_vr, n_in, in_buf)) > 1:
                     fail("fmi2SetReal", status, t)
             if (status := do_step(component, t, h, 1)) > 1:

@@ -253,15 +253,16 @@ class Master:
         block_time, row_values, block_rows = recorder.block_time, recorder.row_values, len(recorder.row_values)
         next_progress = wall_start + 1.0
         wall_deadline = math.inf if self.wall_time_limit is None else wall_start + self.wall_time_limit
-        t = grid[0]
+        times = grid.tolist()  # Python floats: cheaper to index and to pass than numpy scalars
+        t = times[0]
         block_time[0] = t
         values.take(row_index, out=row_values[0])
         fill = 1
         if pacer is not None:
             pacer.start()
         try:
-            for k in range(len(grid) - 1):
-                t = grid[k]
+            for k in range(len(times) - 1):
+                t = times[k]
                 if stop_requested:
                     raise KeyboardInterrupt
                 if jacobi:
@@ -269,7 +270,7 @@ class Master:
                 for every, step_size, step in plan:
                     if not k % every:
                         step(t, step_size)
-                t = grid[k + 1]
+                t = times[k + 1]
                 if fill == block_rows:
                     recorder.write_block(fill)
                     fill = 0

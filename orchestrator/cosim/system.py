@@ -52,7 +52,7 @@ A scenario is a TOML file (``orchestrator/scenarios/<name>.toml``), declarative 
 
 Every metrics section computes over the samples with t >= `after` to the end of the run,
 in the signals' display units (those of results.csv); the definitions are in
-`orchestrator.cosim.metrics` and the summary keys in `orchestrator.cosim.runner`.
+`orchestrator.cosim.metrics` (`summary_sections` computes them from a run's result).
 
 A source is an ordinary component (FMU ``SignalSource``), so a system is complete as an
 SSP file; ``reference`` names its output (``reference.angle`` for a ``deg`` source).
