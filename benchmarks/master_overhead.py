@@ -2,7 +2,10 @@
 and against fmpy.ssp.simulate_ssp, on the same two-FMU system: the link model under the
 small proportional test controller, 10 ms steps. All three are measured in one run.
 
-Run: .venv/bin/python benchmarks/master_overhead.py [--steps N]
+Run: .venv/bin/python benchmarks/master_overhead.py [--steps N] [--repeats R] [--clock wall|cpu]
+
+``--clock cpu`` times with the process's CPU time instead of the wall clock: on a machine
+shared with other work the ratios then measure our code, not the neighbours' load.
 """
 from __future__ import annotations
 
@@ -29,6 +32,8 @@ from orchestrator.cosim.system import parse_system  # noqa: E402
 from orchestrator.interop.fmu_build import build_all  # noqa: E402
 
 STEP = 0.01
+#: what every measurement here reads (``--clock``)
+clock = time.perf_counter
 CONTROLLER = FmuSource("PControllerTest", str(ROOT / "tests" / "fmus" / "p_controller_test_fmu.py"))
 
 SSD = """<?xml version="1.0" encoding="UTF-8"?>
@@ -73,12 +78,14 @@ def time_ours(fmu_dir, n, out_dir, mode):
         s.setup(0.0, {})
     master = Master(sys_, slaves, recorded_references(sys_))
     recorder = Recorder(out_dir / "results.csv", master.recorded_signals)
+    start = clock()
     outcome = master.run(n * STEP, recorder)
+    elapsed = clock() - start
     recorder.close()
     for s in slaves.values():
         s.terminate()
     assert outcome.completed, outcome
-    return outcome.wall_time_s / n
+    return elapsed / n
 
 
 def time_floor(fmu_dir, n):
@@ -101,7 +108,7 @@ def time_floor(fmu_dir, n):
     p_in, p_out = (ctypes.c_uint * 1)(pvr["valve_voltage"]), (ctypes.c_uint * 1)(pvr["joint_angle"])
     u, y = (ctypes.c_double * 1)(5.0), (ctypes.c_double * 1)(0.0)
     cc, pc = ctrl.component, plant.component
-    start = time.perf_counter()
+    start = clock()
     t = 0.0
     for k in range(n):
         t = k * STEP
@@ -111,7 +118,7 @@ def time_floor(fmu_dir, n):
         do_step(pc, t, STEP, 1)
         get_real(cc, c_out, 1, u)
         get_real(pc, p_out, 1, y)
-    elapsed = time.perf_counter() - start
+    elapsed = clock() - start
     for fmu, _ in fmus:
         fmu.terminate()
         fmu.freeInstance()
@@ -126,16 +133,19 @@ def time_simulate_ssp(fmu_dir, n, tmp):
         archive.writestr("SystemStructure.ssd", SSD)
         for name in ("PControllerTest", "PamLinkModel"):
             archive.write(fmu_dir / f"{name}.fmu", f"resources/{name}.fmu")
-    start = time.perf_counter()
+    start = clock()
     simulate_ssp(str(ssp), stop_time=n * STEP, step_size=STEP)
-    return (time.perf_counter() - start) / n  # includes set-up, amortised over the steps
+    return (clock() - start) / n  # includes set-up, amortised over the steps
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall")
     args = parser.parse_args(argv)
+    global clock
+    clock = time.process_time if args.clock == "cpu" else time.perf_counter
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         fmu_dir = tmp / "fmus"
@@ -147,6 +157,7 @@ def main(argv=None):
             jacobi.append(time_ours(fmu_dir, args.steps, tmp, "jacobi"))
             ssp.append(time_simulate_ssp(fmu_dir, args.steps // 4, tmp))
     o, j, f, s = min(ours), min(jacobi), min(floor), min(ssp)
+    print(f"clock = {args.clock}")
     print(f"macro_steps = {args.steps}")
     print(f"floor_us_per_step = {f * 1e6:.2f}")
     print(f"master_us_per_step = {o * 1e6:.2f}")

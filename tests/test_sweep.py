@@ -130,7 +130,7 @@ def test_a_run_over_its_timeout_fails_with_the_samples_it_recorded(env_fmus, tmp
 def test_a_data_file_the_run_reads_travels_with_it(env_fmus, tmp_path, monkeypatch):
     """A CSV source: the worker runs on the bytes the client read, not on the client's path."""
     from orchestrator.paths import component_fmu_path
-    from orchestrator.sweep.driver import run_input_files
+    from orchestrator.sweep.driver import component_fmus, run_input_files
     from orchestrator.sweep.worker import RunTask, SentFile, execute_run
     from orchestrator.cosim.system import parse_system
 
@@ -143,7 +143,7 @@ def test_a_data_file_the_run_reads_travels_with_it(env_fmus, tmp_path, monkeypat
         "sources": {"valve": {"kind": "csv", "unit": "V", "file": str(csv_file), "column": "valve"}},
         "connections": [["valve", "plant.valve_voltage"]]}, "csv-link")
     run_system(system, tmp_path / "direct", env_fmus, plot=False)
-    assert run_input_files(system, {}) == {"valve.file": csv_file}
+    assert run_input_files(system, component_fmus(system, env_fmus), {}) == {"valve.file": csv_file}
     inputs = {"valve.file": SentFile.read(csv_file)}
     fmus = {name: SentFile.read(component_fmu_path(c.fmu, env_fmus)) for name, c in system.components.items()}
     csv_file.rename(tmp_path / "moved.csv")  # the worker cannot read the client's file
