@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from orchestrator.hil.protocol import FrameDecoder, Hello, ProtocolError, decode_message
-from orchestrator.hil.rig_emulator import RigEmulator
+from orchestrator.hil.rig import RigEmulator
 from orchestrator.hil.plant_adapters import SpringGearArmAdapter
 from tests.test_hil_flagship import plant_settings, run_cli
 

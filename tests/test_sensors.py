@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fmus.pam_plant.sensors import Sensors
-from orchestrator.hil.rig_emulator import load_plant
+from orchestrator.hil.rig import load_plant
 
 pytestmark = pytest.mark.numerics
 

@@ -14,7 +14,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
-from orchestrator.hil.rig_emulator import load_plant  # noqa: E402
+from orchestrator.hil.rig import load_plant  # noqa: E402
 
 #: firmware arm name -> rig emulator plant name
 ARMS = {"spring-gear": "spring-gear", "antagonistic": "antagonistic"}

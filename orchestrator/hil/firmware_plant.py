@@ -38,8 +38,9 @@ import subprocess
 import sys
 from typing import Sequence
 
-from orchestrator.hil.rig_emulator import _parse_assignments, load_plant
-from orchestrator.realtime import use_realtime_scheduling
+from orchestrator.hil.rig import load_plant
+from orchestrator.hil.rig_emulator import parse_assignments
+from orchestrator.cosim.pacing import use_realtime_scheduling
 
 PIN_PROTOCOL_VERSION = 1
 HELLO_TAG, OUTPUTS_TAG, SAMPLE_TAG = 0x48, 0x4F, 0x53
@@ -173,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        plant = load_plant(args.plant, _parse_assignments(args.plant_parameters))
+        plant = load_plant(args.plant, parse_assignments(args.plant_parameters))
     except ValueError as error:
         print(f"firmware_plant: {error}", file=sys.stderr)
         return 2

@@ -6,7 +6,7 @@ The rig runs in real time on its own clock: the outputs after ``do_step(t, h)``
 are the sensors as sampled when the COMMAND arrived (at most one rig tick old),
 not a prediction at ``t + h``; in a closed loop this is the usual one-sample
 delay of a digital controller. The master paces the steps (see
-`orchestrator.realtime.RealTimePacer`).
+`orchestrator.cosim.pacing.RealTimePacer`).
 """
 from __future__ import annotations
 
@@ -37,9 +37,10 @@ from orchestrator.hil.protocol import (
     decode_message,
     encode_message,
 )
+from orchestrator.cosim.slave import Slave, SlaveError, check_stepper_arguments
 from orchestrator.hil.schema import Schema
-from orchestrator.slave import Signal, Slave, SlaveError
-from orchestrator.units import default_display
+from orchestrator.signals import Signal
+from orchestrator.signals import default_display
 
 FLOAT32_MAX = 3.4028234663852886e38
 
@@ -281,10 +282,31 @@ class HilSlave(Slave):
             raise SlaveError(
                 f"{self.name}: {len(values)} inputs given, the rig takes {len(self.inputs)}"
             )
-        for signal, value in zip(self.inputs, values):
-            if not abs(value) <= FLOAT32_MAX:
-                raise SlaveError(f"{self.name}: input {signal.name} = {value!r} is not a finite float32")
+        self._accept_inputs(values)
+
+    def _accept_inputs(self, values: tuple[float, ...]) -> None:
+        """Keep `values` (one float per input) for the next COMMAND, if each fits a float32."""
+        if not all(abs(value) <= FLOAT32_MAX for value in values):
+            for signal, value in zip(self.inputs, values):
+                if not abs(value) <= FLOAT32_MAX:
+                    raise SlaveError(f"{self.name}: input {signal.name} = {value!r} is not a finite float32")
         self._inputs = values
+
+    def stepper(self, source: np.ndarray, input_index: np.ndarray, outputs: np.ndarray):
+        """One exchange per call on buffers bound once (see `Slave.stepper`): the inputs are
+        gathered into a preallocated vector and sent as one COMMAND, the TELEMETRY's sensor
+        sample is written into `outputs`."""
+        check_stepper_arguments(self, source, input_index, outputs)
+        gathered = np.empty(len(input_index))
+        accept, exchange = self._accept_inputs, self.do_step
+
+        def step(t: float, h: float) -> None:
+            source.take(input_index, out=gathered)
+            accept(tuple(gathered.tolist()))
+            exchange(t, h)
+            outputs[:] = self._outputs
+
+        return step
 
     def do_step(self, current_time: float, step_size: float) -> None:
         """One COMMAND/TELEMETRY exchange, bounded by `reply_deadline`."""
@@ -616,7 +638,7 @@ class HilSlave(Slave):
 
 def _merge(announced: Sequence[Signal], expected: Sequence[Signal]) -> tuple[Signal, ...]:
     """Names and units of the rig; display unit, description and start of `expected`
-    (display units by `orchestrator.units.default_display` where it has none)."""
+    (display units by `orchestrator.signals.default_display` where it has none)."""
     merged = []
     for a, e in zip(announced, expected):
         display, factor = (e.display_unit, e.display_factor) if e.display_unit else default_display(a.unit)

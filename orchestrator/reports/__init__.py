@@ -15,7 +15,6 @@ over the seeds instead of one machine's value.
 from __future__ import annotations
 
 import importlib
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -92,8 +91,9 @@ def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True, se
     Claims are judged only if every run completed; otherwise ``claims`` is empty and
     ``status`` names the runs that did not.
     """
-    from orchestrator.runner import json_safe, run_system
-    from orchestrator.system import load_scenario
+    from orchestrator.cosim.result import write_json
+    from orchestrator.cosim.runner import run_system
+    from orchestrator.cosim.system import load_scenario
 
     module = report_module(name)
     out_dir = Path(out_dir)
@@ -102,7 +102,7 @@ def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True, se
     jobs = [(run, scenario, overrides, None) for run, (scenario, overrides) in module.RUNS.items()]
     jobs += [(seeded_run(run, seed), *module.RUNS[run], seed) for run in getattr(module, "SEED_RUNS", ())
              for seed in seeds]
-    summaries, runs = {}, {}
+    summaries, runs, failed = {}, {}, []
     for run, scenario, overrides, seed in jobs:
         system = load_scenario(scenario)
         for target, value in overrides.items():
@@ -116,12 +116,13 @@ def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True, se
                         overrides[f"{instance}.{parameter}"] = seed
         result = run_system(system, out_dir / run, fmu_dir, plot=plot)
         summaries[run] = result.summary
-        if hasattr(module, "derive") and result.summary["status"] == "completed":
+        if hasattr(module, "derive") and result.completed:
             # numbers a report computes from the run's results.csv, beside its summary
             summaries[run] = result.summary | {"derived": module.derive(run, out_dir / run)}
-        runs[run] = {"scenario": scenario, "overrides": dict(overrides), "status": result.summary["status"],
+        runs[run] = {"scenario": scenario, "overrides": dict(overrides), "status": result.outcome.describe(),
                      "summary": str(out_dir / run / "summary.json")}
-    failed = [s for s, run in runs.items() if run["status"] != "completed"]
+        if not result.completed:
+            failed.append(run)
     claims = [] if failed else module.evaluate(summaries)
     report = {
         "report": name,
@@ -131,5 +132,5 @@ def run_report(name: str, out_dir: Path, fmu_dir: Path, *, plot: bool = True, se
         "scenarios": runs,
         "claims": [asdict(c) for c in claims],
     }
-    (out_dir / REPORT_JSON).write_text(json.dumps(json_safe(report), indent=2) + "\n")
+    write_json(out_dir / REPORT_JSON, report)
     return report
