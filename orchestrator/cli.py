@@ -6,7 +6,7 @@ import argparse
 import importlib
 import sys
 
-VERBS = ("build", "validate", "scenarios", "run", "report", "identify", "export-ssp", "crosscheck",
+VERBS = ("build", "validate", "scenarios", "run", "report", "identify", "export-ssp", "crosscheck", "host-env",
          "rig-emulator", "sweep")
 
 

@@ -1,8 +1,8 @@
 """SSP 1.0 system files: write a scenario as an ``.ssp`` archive, read one back as a `System`.
 
 An exported archive holds ``SystemStructure.ssd`` (version 1.0: components, connectors
-with units, connections, inline parameter bindings per component, the default
-experiment) and the FMUs under ``resources/``. What SSP 1.0 cannot express (each
+with units, connections, inline parameter bindings per component, all in one parameter set
+named after the system, the default experiment) and the FMUs under ``resources/``. What SSP 1.0 cannot express (each
 component's communication step, the master mode and Gauss-Seidel order, tracked signals,
 metrics sections, figures) travels in an annotation of type ``org.pam-cosim.scenario``
 (JSON); another tool ignores it, our master reads it back, so a scenario and its export
@@ -57,6 +57,16 @@ def _value_text(kind: str, value) -> str:
     return str(value)
 
 
+def parameter_set_name(system: System) -> str:
+    """The name every component's inline ParameterSet carries: the system's name.
+
+    libcosim applies every inline binding; Ecos gathers the bindings into parameter sets by
+    this name and applies one only when asked (``init(parameter_set=...)``, ``ecos simulate
+    --parameterSet``), so one name for all components makes the scenario's parameters one set.
+    """
+    return system.name
+
+
 def build_ssd(system: System, fmu_paths: dict) -> ET.Element:
     """The SystemStructure.ssd tree of `system`; `fmu_paths` maps FMU model name -> .fmu file."""
     root = ET.Element(_q(SSD, "SystemStructureDescription"), version="1.0", name=system.name)
@@ -97,7 +107,8 @@ def build_ssd(system: System, fmu_paths: dict) -> ET.Element:
             bindings = ET.SubElement(element, _q(SSD, "ParameterBindings"))
             binding = ET.SubElement(bindings, _q(SSD, "ParameterBinding"))
             values = ET.SubElement(binding, _q(SSD, "ParameterValues"))
-            parameter_set = ET.SubElement(values, _q(SSV, "ParameterSet"), version="1.0", name=name)
+            parameter_set = ET.SubElement(values, _q(SSV, "ParameterSet"), version="1.0",
+                                          name=parameter_set_name(system))
             parameters = ET.SubElement(parameter_set, _q(SSV, "Parameters"))
             for pname, value in component.parameters.items():
                 if pname not in variables:

@@ -1,6 +1,7 @@
 """Interoperability: SSP export/import, OSP libcosim, a C host, FMU documentation, archive safety."""
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -15,24 +16,14 @@ from fmpy import extract, read_model_description
 
 import fmpy
 from orchestrator.archive import UnsafeArchiveError, check_archive
+from orchestrator.crosscheck import closed_loop_scenarios
 from orchestrator.fmu_slave import FmuSlave
 from orchestrator.master import common_step
 from orchestrator.runner import run_system
 from orchestrator.ssp import export_ssp, read_ssp, remove_extraction, validate_ssp
-from orchestrator.system import load_scenario, scenario_names
+from orchestrator.system import load_scenario
 
 HERE = Path(__file__).resolve().parent
-
-
-def closed_loop_scenarios():
-    """Every scenario with a controller in it (feedback through FMUs)."""
-    names = []
-    for name in scenario_names():
-        system = load_scenario(name)
-        fmus = {c.fmu for c in system.components.values()}
-        if any("Controller" in f for f in fmus):
-            names.append(name)
-    return names
 
 
 @pytest.mark.parametrize("name", ["link-prbs"] + closed_loop_scenarios())
@@ -94,8 +85,30 @@ def test_every_fmu_documents_itself(fmu_dir):
             assert variable.name in html, (path.name, variable.name)
 
 
-def libpython() -> Path:
-    return Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
+HOST_VARIABLES = ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")
+
+
+def host_env_json() -> dict:
+    """What `pamcosim host-env --json` prints (the environment a non-Python host needs)."""
+    done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "host-env", "--json"],
+                          capture_output=True, text=True, check=True)
+    return json.loads(done.stdout)
+
+
+def without_host_variables() -> dict:
+    """This process's environment less anything `host-env` sets (so a host gets only what it prints)."""
+    return {k: v for k, v in os.environ.items() if k not in HOST_VARIABLES}
+
+
+def test_host_env_prints_the_same_environment_for_eval_and_as_json():
+    shown = host_env_json()
+    assert list(shown) == list(HOST_VARIABLES)
+    assert Path(shown["LD_PRELOAD"]).is_file() and Path(shown["PYTHONHOME"], "lib").is_dir()
+    assert sysconfig.get_paths()["purelib"] in shown["PYTHONPATH"].split(":")
+    script = (f'eval "$({sys.executable} -m orchestrator.cli host-env)"; '
+              + "; ".join(f'printf "%s\\0" "${name}"' for name in HOST_VARIABLES))
+    done = subprocess.run(["bash", "-c", script], env=without_host_variables(), capture_output=True, check=True)
+    assert done.stdout.decode().split("\0")[:-1] == [shown[name] for name in HOST_VARIABLES]
 
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler")
@@ -110,13 +123,12 @@ def test_c_host_loads_and_steps_the_link_model_like_fmpy(fmu_dir, tmp_path):
     vr = {v.name: v.valueReference for v in md.modelVariables}
     unzipped = Path(extract(str(fmu)))
     binary = unzipped / "binaries" / "linux64" / "PamLinkModel.so"
-    # the recipe documented in README "Using the FMUs in other tools"
-    site_packages = sysconfig.get_paths()["purelib"]
-    env = dict(os.environ, LD_PRELOAD=str(libpython()), PYTHONPATH=site_packages,
-               PYTHONHOME=sys.base_prefix)
     args = [str(host), str(binary), (unzipped / "resources").as_uri(), md.guid, str(vr["valve_voltage"]), "5.3",
             str(vr["joint_angle"]), "0.01", "200"]
-    done = subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
+    # the host's environment is only what `pamcosim host-env` prints (README "Using the FMUs in other tools")
+    in_shell = f'eval "$({sys.executable} -m orchestrator.cli host-env)" && exec "$@"'
+    done = subprocess.run(["bash", "-c", in_shell, "bash", *args], env=without_host_variables(),
+                          capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     from_c = np.array([float(x) for x in done.stdout.split()])
     slave = FmuSlave("plant", fmu, 0.01)
@@ -131,7 +143,7 @@ def test_c_host_loads_and_steps_the_link_model_like_fmpy(fmu_dir, tmp_path):
         slave.terminate()
     assert np.array_equal(from_c, np.array(expected))
     assert from_c[-1] > 0.05  # 0.3 V for 2 s moves link 1 by several degrees
-    without_preload = subprocess.run(args, env={k: v for k, v in env.items() if k != "LD_PRELOAD"},
-                                     capture_output=True, text=True, timeout=60)
+    no_preload = without_host_variables() | {k: v for k, v in host_env_json().items() if k != "LD_PRELOAD"}
+    without_preload = subprocess.run(args, env=no_preload, capture_output=True, text=True, timeout=60)
     assert without_preload.returncode != 0  # the documented trap: libpython must be preloaded
 

@@ -2,12 +2,16 @@
  * run the call sequence, drive one Real input with a constant and print one Real output
  * per step (%.17g), so a test can compare it with fmpy's result.
  *
- * usage: fmu_host BINARY.so RESOURCE_URI GUID INPUT_VR INPUT_VALUE OUTPUT_VR STEP_SIZE N_STEPS
+ * usage: fmu_host BINARY.so RESOURCE_URI GUID INPUT_VR INPUT_VALUE OUTPUT_VR STEP_SIZE N_STEPS [normal-exit]
+ *
+ * It leaves with _exit (see the end of main) unless the last argument is "normal-exit": then it
+ * returns from main as an ordinary host does (benchmarks/host_process_exits.py counts aborts).
  */
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <unistd.h>
 
 #include "fmi2Functions.h"
@@ -23,10 +27,12 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
     if (!name) { fprintf(stderr, "missing symbol %s\n", #name); return 2; }
 
 int main(int argc, char **argv) {
-    if (argc != 9) {
-        fprintf(stderr, "usage: %s BINARY RESOURCE_URI GUID INPUT_VR INPUT_VALUE OUTPUT_VR STEP N\n", argv[0]);
+    if (argc != 9 && !(argc == 10 && strcmp(argv[9], "normal-exit") == 0)) {
+        fprintf(stderr, "usage: %s BINARY RESOURCE_URI GUID INPUT_VR INPUT_VALUE OUTPUT_VR STEP N [normal-exit]\n",
+                argv[0]);
         return 2;
     }
+    int normal_exit = argc == 10;
     void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
     if (!lib) { fprintf(stderr, "dlopen failed: %s\n", dlerror()); return 2; }
     LOAD(fmi2Instantiate) LOAD(fmi2SetupExperiment) LOAD(fmi2EnterInitializationMode)
@@ -62,5 +68,6 @@ int main(int argc, char **argv) {
      * thread; with numpy/scipy/control loaded that intermittently crashes (heap corruption in
      * Py_FinalizeEx) after the run is over. A host that leaves with _exit skips it. */
     fflush(stdout);
+    if (normal_exit) return 0;
     _exit(0);
 }
