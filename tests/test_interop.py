@@ -20,7 +20,7 @@ from orchestrator.crosscheck import closed_loop_scenarios
 from orchestrator.fmu_slave import FmuSlave
 from orchestrator.master import common_step
 from orchestrator.runner import run_system
-from orchestrator.ssp import export_ssp, read_ssp, remove_extraction, validate_ssp
+from orchestrator.ssp import export_ssp, parameter_set_name, read_ssp, remove_extraction, validate_ssp
 from orchestrator.system import load_scenario
 
 HERE = Path(__file__).resolve().parent
@@ -52,6 +52,89 @@ def test_libcosim_matches_our_jacobi_master(fmu_dir, name):
     # bound of the issue: 1e-9 relative in the matching (Jacobi) mode; measured: 0
     assert report["max_relative_deviation"] <= 1e-9, report
     assert report["steps"] == round(5.0 / common_step([c.step for c in system.components.values()]))
+
+
+def ecospy_or_skip():
+    """ecospy, or skip with the reason it cannot be used here."""
+    try:
+        import ecospy
+    except ImportError:
+        pytest.skip("ecospy is not installed (pip install 'pam-cosim[interop]')")
+    except OSError as error:  # its binary links Debian's libtbb12
+        pytest.skip(f"ecospy cannot load its library ({error}): apt-get install libtbb12")
+    return ecospy
+
+
+@pytest.mark.parametrize("name", ["pdff-spring-gear", "strpp-link2"])
+def test_ecos_matches_our_jacobi_master_bit_for_bit(fmu_dir, name):
+    ecospy_or_skip()
+    from orchestrator.crosscheck import crosscheck
+
+    system = load_scenario(name)
+    report = crosscheck(system, fmu_dir, stop_time=5.0, master="ecos")
+    # the same FMU code gets the same inputs in the same order from both masters: the same bits
+    assert report["max_relative_deviation"] == 0.0, report
+    assert report["steps"] == round(5.0 / common_step([c.step for c in system.components.values()]))
+
+
+def test_ecos_applies_every_parameter_of_the_export(fmu_dir, tmp_path):
+    ecospy = ecospy_or_skip()
+    system = load_scenario("strpp-link2")
+    ssp = export_ssp(system, tmp_path / "strpp-link2.ssp", fmu_dir)
+    simulation = ecospy.EcosSimulation(step_size=0.01, ssp_path=str(ssp))
+    try:
+        assert simulation.init(parameter_set=parameter_set_name(system))
+        differs_from_default = 0
+        for name, component in system.components.items():
+            md = read_model_description(str(fmu_dir / f"{component.fmu}.fmu"))
+            variables = {v.name: v for v in md.modelVariables}
+            for parameter, value in component.parameters.items():
+                kind = variables[parameter].type
+                get = {"Real": simulation.get_real, "Integer": simulation.get_integer,
+                       "Boolean": simulation.get_bool, "String": simulation.get_string}[kind]
+                assert get(f"{name}::{parameter}") == value, (name, parameter)
+                differs_from_default += str(value).lower() != str(variables[parameter].start).lower()
+        assert differs_from_default > 0  # else the check could not tell applied from ignored
+        simulation.terminate()
+    finally:
+        simulation.free()
+
+
+def test_ecos_command_line_tool_runs_an_export_with_the_host_env(fmu_dir, tmp_path):
+    ecospy = ecospy_or_skip()
+    shipped = Path(ecospy.__file__).parent / "binaries" / "ecos"
+    if not shipped.is_file():
+        pytest.skip(f"this ecospy ships no ecos command-line tool ({shipped} is missing)")
+    tool = tmp_path / "ecos"
+    shutil.copy(shipped, tool)  # the wheel installs it without the executable bit
+    tool.chmod(0o755)
+    system = load_scenario("pdff-spring-gear")
+    ssp = export_ssp(system, tmp_path / "flagship.ssp", fmu_dir)
+    # a C++ program: the FMUs find Python only through what `pamcosim host-env` prints
+    done = subprocess.run([str(tool), "simulate", "--path", str(ssp), "--stepSize", "0.005", "--stopTime", "1.0",
+                           "--parameterSet", parameter_set_name(system), "-l", "warn"],
+                          env=without_host_variables() | host_env_json(), cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    table = (tmp_path / "flagship.csv").read_text().splitlines()  # written before the process exits
+    header = [cell.strip() for cell in table[0].split(",")]
+    rows = [[cell.strip() for cell in line.split(",")] for line in table[1:]]
+    loaded = read_ssp(ssp)
+    loaded.mode = "jacobi"
+    try:
+        ours = run_system(loaded, tmp_path / "ours", fmu_dir, stop_time=1.0, plot=False)
+    finally:
+        remove_extraction(loaded)
+    column = header.index("plant::joint1_angle[REAL]")
+    iterations = np.array([int(r[0]) for r in rows])
+    theirs = np.array([float(r[column]) for r in rows])
+    assert iterations[-1] >= 190  # it stepped through the run (it stops one step short of stopTime)
+    # the tool prints six decimals: equal to ours rounded the same way, at every step it wrote
+    expected = ours.signals["plant.joint1_angle"][iterations]
+    assert np.all(np.abs(theirs - expected) <= 0.5e-6 + 1e-12), np.max(np.abs(theirs - expected))
+    assert np.ptp(expected) > 1e-3  # the arm moved: the comparison is not between two constants
+    # the exit status is not asserted: the process may die at exit (pythonfmu's finalisation,
+    # counted by benchmarks/host_process_exits.py) after the results are written
+    assert "error" not in done.stderr.lower(), done.stderr
 
 
 def test_archive_with_parent_member_is_refused_before_extraction(fmu_dir, tmp_path):
