@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     widths = [max(len(r[i]) for r in rows + [header]) for i in range(len(header))]
     print()
     for r in [header] + rows:
-        print("  ".join(cell.ljust(w) for cell, w in zip(r, widths)))
+        print("  ".join(cell.ljust(w) for cell, w in zip(r, widths)).rstrip())
     return 0 if all(float(cell) == 0.0 for r in rows for cell in r[2:]) else 1
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -188,7 +189,7 @@ def test_host_env_prints_the_same_environment_for_eval_and_as_json():
     assert list(shown) == list(HOST_VARIABLES)
     assert Path(shown["LD_PRELOAD"]).is_file() and Path(shown["PYTHONHOME"], "lib").is_dir()
     assert sysconfig.get_paths()["purelib"] in shown["PYTHONPATH"].split(":")
-    script = (f'eval "$({sys.executable} -m orchestrator.cli host-env)"; '
+    script = (f'eval "$({shlex.quote(sys.executable)} -m orchestrator.cli host-env)"; '
               + "; ".join(f'printf "%s\\0" "${name}"' for name in HOST_VARIABLES))
     done = subprocess.run(["bash", "-c", script], env=without_host_variables(), capture_output=True, check=True)
     assert done.stdout.decode().split("\0")[:-1] == [shown[name] for name in HOST_VARIABLES]
@@ -209,7 +210,7 @@ def test_c_host_loads_and_steps_the_link_model_like_fmpy(fmu_dir, tmp_path):
     args = [str(host), str(binary), (unzipped / "resources").as_uri(), md.guid, str(vr["valve_voltage"]), "5.3",
             str(vr["joint_angle"]), "0.01", "200"]
     # the host's environment is only what `pamcosim host-env` prints (README "Using the FMUs in other tools")
-    in_shell = f'eval "$({sys.executable} -m orchestrator.cli host-env)" && exec "$@"'
+    in_shell = f'eval "$({shlex.quote(sys.executable)} -m orchestrator.cli host-env)" && exec "$@"'
     done = subprocess.run(["bash", "-c", in_shell, "bash", *args], env=without_host_variables(),
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
