@@ -14,7 +14,7 @@ for 200 steps in the C host):
 
 Prints ``<host>_processes``, ``<host>_process_aborts`` (killed by a signal: SIGABRT,
 SIGSEGV...), ``<host>_process_failures`` (other non-zero exits), ``<host>_seconds_per_process``
-and, for every abort, its signal and the last line it wrote to stderr.
+and, as comments, how many died of which signal, with the last line they wrote to stderr.
 
 Run: .venv/bin/python benchmarks/host_process_exits.py [--processes 50] [--host NAME ...] [--jobs 2]
 """
@@ -29,6 +29,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -167,8 +168,8 @@ def main(argv=None) -> int:
             print(f"{host}_process_aborts = {len(aborts)}")
             print(f"{host}_process_failures = {len(failures)}")
             print(f"{host}_seconds_per_process = {seconds:.2f}")
-            for code, last in aborts:
-                print(f"# {host} abort: {signal.Signals(-code).name}: {last}")
+            for (code, last), count in sorted(Counter(aborts).items()):
+                print(f"# {host}: {count} x {signal.Signals(-code).name}{': ' + last if last else ''}")
             for code, last in failures[:5]:
                 print(f"# {host} failure: exit {code}: {last}")
             sys.stdout.flush()
