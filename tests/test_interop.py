@@ -1,4 +1,4 @@
-"""Interoperability: SSP export/import, OSP libcosim, a C host, FMU documentation, archive safety."""
+"""Interoperability: SSP export/import, OSP libcosim and Ecos, host-env, a C host, FMU documentation, archive safety."""
 from __future__ import annotations
 
 import json
