@@ -1,14 +1,12 @@
-"""Every FMU pam-cosim builds: model name -> wrapper script and the core packages it bundles.
+"""Every FMU pam-cosim builds: model name -> wrapper script.
 
-Adding an FMU = one entry here. Each FMU bundles `fmus/__init__.py`, `fmus/fmu_base.py`,
-`fmus/common/` and the packages listed by every entry (see `orchestrator.fmu_build.stage_package`:
-the first pam-cosim FMU a process loads provides `fmus` to all), so it runs from its own
-resources folder.
-Wrapper script names must be unique (all pythonfmu FMUs share one interpreter).
+Adding an FMU = one entry here. Each FMU bundles the modules of `fmus` its script imports
+(followed transitively), under a package name of its own, so any number of FMUs run in one
+process (see `orchestrator.fmu_build.Bundle`). Wrapper script names must be unique.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 FMUS_DIR = Path(__file__).resolve().parent
@@ -24,13 +22,10 @@ class FmuSource:
         FMI model name and file stem, e.g. ``PamLinkModel``.
     script : str
         Wrapper script, relative to the `fmus` package.
-    packages : tuple of str
-        Sub-packages of `fmus` the FMU's code imports besides `common`.
     """
 
     model_name: str
     script: str
-    packages: tuple = field(default_factory=tuple)
 
     @property
     def script_path(self) -> Path:
@@ -39,12 +34,12 @@ class FmuSource:
 
 
 CATALOG = (
-    FmuSource("PamLinkModel", "pam_plant/pam_link_model_fmu.py", ("pam_plant",)),
-    FmuSource("PamAntagonisticArm", "pam_plant/pam_antagonistic_arm_fmu.py", ("pam_plant",)),
-    FmuSource("PamSpringGearArm", "pam_plant/pam_spring_gear_arm_fmu.py", ("pam_plant",)),
-    FmuSource("SignalSource", "signal_source/signal_source_fmu.py", ("signal_source",)),
-    FmuSource("StrPpController", "str_pp_controller/str_pp_controller_fmu.py", ("str_pp_controller",)),
-    FmuSource("PdFfPwmController", "pd_ff_pwm/pd_ff_pwm_controller_fmu.py", ("pd_ff_pwm", "signal_source")),
+    FmuSource("PamLinkModel", "pam_plant/pam_link_model_fmu.py"),
+    FmuSource("PamAntagonisticArm", "pam_plant/pam_antagonistic_arm_fmu.py"),
+    FmuSource("PamSpringGearArm", "pam_plant/pam_spring_gear_arm_fmu.py"),
+    FmuSource("SignalSource", "signal_source/signal_source_fmu.py"),
+    FmuSource("StrPpController", "str_pp_controller/str_pp_controller_fmu.py"),
+    FmuSource("PdFfPwmController", "pd_ff_pwm/pd_ff_pwm_controller_fmu.py"),
 )
 
 

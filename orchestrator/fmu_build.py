@@ -1,54 +1,214 @@
 """Build pythonfmu FMUs from the catalog in `fmus.catalog` (used by `pamcosim build`)."""
 from __future__ import annotations
 
+import ast
+import hashlib
 import html
-import shutil
+import re
+import sys
 import tempfile
 import zipfile
+from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
 from fmus.catalog import CATALOG, FMUS_DIR, FmuSource
+from fmus.host_requirements import REQUIREMENTS_FILE
 
 #: pythonfmu options: no external tool (PyFMI and others reject it), FMU state with
 #: serialisation, fixed and variable communication steps
 BUILD_OPTIONS = dict(needsExecutionTool=False, canGetAndSetFMUstate=True, canSerializeFMUstate=True)
 
 
-def _ignore(directory, names):
-    return [n for n in names if n == "__pycache__" or n.endswith("_fmu.py") or n.endswith(".pyc")]
+#: the source package every wrapper and core imports from; renamed in each FMU (see `bundle`)
+SOURCE_PACKAGE = "fmus"
+#: third-party modules an FMU may import, and the distribution that provides each
+HOST_MODULES = {"numpy": "numpy", "scipy": "scipy", "numba": "numba", "control": "control"}
+_STANDARD = frozenset(sys.stdlib_module_names) | {"pythonfmu"}  # pythonfmu travels in the FMU
 
 
-def stage_package(source: FmuSource, stage: Path) -> Path:
-    """Copy `fmus` into `stage/fmus` and return that path.
+@dataclass(frozen=True)
+class Bundle:
+    """What one FMU carries of the `fmus` package, under a name of its own.
 
-    Every FMU gets `common` and the packages of *every* catalog entry, not only its own:
-    all pythonfmu FMUs in one process share `sys.modules`, so the first pam-cosim FMU a
-    process loads provides the `fmus` package to all the others. With only its own
-    packages, the next FMU fails to instantiate (``No module named fmus.pam_plant...``).
+    All pythonfmu FMUs of a process share one interpreter and one `sys.modules`. With one
+    package name for all, the first FMU loaded provides `fmus` to every later one, from
+    its own extraction folder, which a host such as `fmpy.simulate_fmu` deletes when that
+    FMU is freed: the next FMU then fails to import. Each FMU therefore bundles its code
+    as the package `package` (model name plus a digest of the code, fixed at build time)
+    and its script as `script_name`: two FMUs, or two builds of one FMU, never share a
+    module, and a module once imported needs no file again.
+
+    Attributes
+    ----------
+    package : str
+        Package name inside the FMU, e.g. ``pamcosim_pamlinkmodel_3f09c1d2aa``.
+    script_name : str
+        File name of the wrapper script inside the FMU (its module name is the stem).
+    files : tuple of Path
+        Every file of `fmus` the script needs (its imports, followed transitively),
+        relative to the `fmus` folder.
+    host_modules : tuple of str
+        Third-party modules the bundled code imports (the host must provide them).
     """
-    package = stage / "fmus"
-    package.mkdir(parents=True)
-    for name in ("__init__.py", "fmu_base.py"):
-        shutil.copy2(FMUS_DIR / name, package / name)
-    subpackages = ["common"]
-    for entry in tuple(CATALOG) + (source,):
-        subpackages.extend(p for p in entry.packages if p not in subpackages)
-    for sub in subpackages:
-        shutil.copytree(FMUS_DIR / sub, package / sub, ignore=_ignore)
-    return package
+
+    package: str
+    script_name: str
+    files: tuple
+    host_modules: tuple
+
+
+def _module_file(module: str) -> Optional[Path]:
+    """The source file of `fmus` module `module` (relative to FMUS_DIR), or None if none."""
+    parts = module.split(".")[1:]
+    folder = FMUS_DIR.joinpath(*parts)
+    if (folder / "__init__.py").is_file():
+        return folder.relative_to(FMUS_DIR) / "__init__.py"
+    if folder.with_suffix(".py").is_file():
+        return folder.with_suffix(".py").relative_to(FMUS_DIR)
+    return None
+
+
+def _imports(path: Path) -> set[str]:
+    """Absolute module names `path` imports (``load_kernel("fmus.x")`` counts as an import)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                raise ValueError(f"{path}: relative imports are not bundled; import from {SOURCE_PACKAGE}")
+            found.add(node.module)
+            found.update(f"{node.module}.{alias.name}" for alias in node.names)
+        elif (isinstance(node, ast.Call) and getattr(node.func, "id", None) == "load_kernel" and node.args
+              and isinstance(node.args[0], ast.Constant)):
+            found.add(node.args[0].value)
+    return found
+
+
+def bundle(source: FmuSource) -> Bundle:
+    """The files and names of `source`'s FMU (see `Bundle`)."""
+    files = {Path("__init__.py")}
+    host = set()
+    todo = [source.script_path]
+    seen = set()
+    while todo:
+        path = todo.pop()
+        if path in seen:
+            continue
+        seen.add(path)
+        for module in _imports(path):
+            top = module.split(".")[0]
+            if top != SOURCE_PACKAGE:
+                if top not in _STANDARD and top != "__future__":
+                    if top not in HOST_MODULES:
+                        raise ValueError(f"{path}: imports {top!r}, which is not in HOST_MODULES")
+                    host.add(top)
+                continue
+            relative = _module_file(module)
+            if relative is None:
+                continue  # `from fmus.x import name` where name is not a module
+            parents = relative.parents
+            for parent in list(parents)[:-1]:  # every package __init__ on the way
+                files.add(parent / "__init__.py")
+            files.add(relative)
+            todo.append(FMUS_DIR / relative)
+    digest = hashlib.sha256(source.model_name.encode())
+    for relative in sorted(files):
+        digest.update(str(relative).encode() + b"\0" + (FMUS_DIR / relative).read_bytes())
+    digest.update(source.script_path.read_bytes())
+    tag = digest.hexdigest()[:10]
+    return Bundle(package=f"pamcosim_{source.model_name.lower()}_{tag}",
+                  script_name=f"{source.script_path.stem}_{tag}.py",
+                  files=tuple(sorted(files)), host_modules=tuple(sorted(host)))
+
+
+_IMPORT_LINE = re.compile(rf"^(\s*)(from|import)(\s+){SOURCE_PACKAGE}\b", re.MULTILINE)
+_DOTTED = re.compile(rf"(?<![\w./]){SOURCE_PACKAGE}\.(?=\w)")
+
+
+def rename_package(text: str, package: str) -> str:
+    """`text` with every import of `fmus` and every dotted ``fmus.x`` name renamed to `package`."""
+    text = _IMPORT_LINE.sub(lambda m: f"{m.group(1)}{m.group(2)}{m.group(3)}{package}", text)
+    return _DOTTED.sub(f"{package}.", text)
+
+
+def _check_renamed(path: Path) -> None:
+    for module in _imports(path):
+        if module.split(".")[0] == SOURCE_PACKAGE:
+            raise ValueError(f"{path}: import of {module!r} survived the renaming")
+
+
+def requirements_text(source: FmuSource, modules: Sequence[str]) -> str:
+    """``resources/requirements.txt`` of an FMU whose code imports `modules` (see
+    `fmus.host_requirements`): the version ranges pam-cosim itself requires."""
+    specifiers = {}
+    for line in metadata.requires("pam-cosim") or ():
+        if ";" in line:
+            continue  # optional extras
+        name = re.match(r"[A-Za-z0-9_.-]+", line).group(0)
+        specifiers[name.lower()] = line.strip()
+    python = metadata.metadata("pam-cosim")["Requires-Python"].replace(" ", "")
+    lines = [f"# Python packages the FMU {source.model_name} imports from its host's Python environment",
+             "# (install with: python -m pip install -r requirements.txt)", f"# python {python}"]
+    lines += [f"{specifiers.get(HOST_MODULES[m], HOST_MODULES[m])}  # import {m}" for m in modules]
+    return "\n".join(lines) + "\n"
+
+
+def stage(source: FmuSource, folder: Path) -> tuple[Path, Path, Bundle]:
+    """Write `source`'s script and its bundled package, renamed, into `folder`.
+
+    Returns (script path, package folder, bundle). The script starts with the host check
+    of `fmus.host_requirements` (before any third-party import).
+    """
+    plan = bundle(source)
+    package = folder / plan.package
+    for relative in plan.files:
+        target = package / relative
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(rename_package((FMUS_DIR / relative).read_text(), plan.package))
+        _check_renamed(target)
+    checker = Path("host_requirements.py")
+    (package / checker).write_text((FMUS_DIR / checker).read_text())
+    script_text = source.script_path.read_text()
+    if "from __future__" in script_text:
+        raise ValueError(f"{source.script_path}: a wrapper script may not use __future__ imports")
+    header = (f"from {plan.package}.host_requirements import check_host as _check_host\n"
+              f"_check_host({source.model_name!r})  # fails fmi2Instantiate naming a missing package\n")
+    script = folder / plan.script_name
+    script.write_text(header + rename_package(script_text, plan.package))
+    _check_renamed(script)
+    return script, package, plan
+
+
+def _forget_build_imports(script: Path, plan: Bundle) -> None:
+    """Undo what pythonfmu's builder leaves in this process: the staging folder on `sys.path`
+    and the staged modules in `sys.modules` (so an FMU loaded later in this process imports
+    its code from its own resources folder, as in any other host)."""
+    if str(script.parent) in sys.path:
+        sys.path.remove(str(script.parent))
+    for name in list(sys.modules):
+        if name == script.stem or name == plan.package or name.startswith(plan.package + "."):
+            del sys.modules[name]
 
 
 def build_fmu(source: FmuSource, dest_dir: Path) -> Path:
-    """Build one FMU into `dest_dir` (with ``documentation/index.html``) and return its path."""
+    """Build one FMU into `dest_dir` (with ``documentation/index.html`` and
+    ``resources/requirements.txt``) and return its path."""
     from pythonfmu.builder import FmuBuilder
 
     dest_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="pamcosim_build_") as tmp:
-        package = stage_package(source, Path(tmp))
-        path = Path(FmuBuilder.build_FMU(
-            source.script_path, dest=dest_dir / f"{source.model_name}.fmu", project_files=[package],
-            **BUILD_OPTIONS))
+        script, package, plan = stage(source, Path(tmp))
+        requirements = Path(tmp) / "requirements" / REQUIREMENTS_FILE
+        requirements.parent.mkdir()
+        requirements.write_text(requirements_text(source, plan.host_modules))
+        try:
+            path = Path(FmuBuilder.build_FMU(script, dest=dest_dir / f"{source.model_name}.fmu",
+                                             project_files=[package, requirements], **BUILD_OPTIONS))
+        finally:
+            _forget_build_imports(script, plan)
     add_documentation(path, source.script_path.parent / "documentation" / f"{source.model_name}.html")
     return path
 
