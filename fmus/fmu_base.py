@@ -10,22 +10,32 @@ once, so each wrapper only declares its variables and forwards to its core:
 - complete FMU state: the registered variables *and* every internal array of the core
   (``core_state``/``restore_core_state``), plus the FMU's own time, so a replay after
   ``setFMUstate`` is bit-identical;
-- Python exceptions turned into a logged ``fmi2Error`` message and a non-fatal status.
-  pythonfmu maps a raised exception to ``fmi2Fatal`` (reserved by the spec for the
-  corruption of all instances). The pythonfmu binary ignores the return value of
-  ``exit_initialization_mode``, so an instance whose initialisation failed logs the
-  error there and refuses every later ``doStep`` with ``fmi2Discard``;
+- no Python exception ever reaches pythonfmu's binary, because it turns every one into
+  ``fmi2Fatal`` (reserved by FMI 2.0 for the corruption of all instances). That binary
+  (0.7) returns only fmi2OK or fmi2Fatal from the get/set functions and only fmi2OK,
+  fmi2Discard or fmi2Fatal from ``doStep``: the status ``fmi2Error`` cannot be produced
+  from Python. A caller's error (an unknown value reference, a type mismatch, writing an
+  output or a fixed parameter after initialisation, a call out of order) is therefore
+  logged with status error, naming the reference, leaves every value unchanged (a get
+  returns NaN, 0, false or "") and puts the instance in the error state FMI 2.0
+  prescribes after fmi2Error: every later ``doStep`` is refused with ``fmi2Discard`` and a
+  log line saying why, until the host resets it or restores an FMU state saved before;
+- an instance whose initialisation failed logs the error there (the binary ignores the
+  return value of ``exit_initialization_mode``) and refuses every later ``doStep``;
+- no heap corruption at process exit from pythonfmu's binary (`fmus.pythonfmu_exit`);
 - the contract checks of the Reference FMUs: a step that does not start where the last
-  one ended, or a step before initialisation, is refused as an illegal call sequence.
+  one ended, a step before initialisation or after ``terminate`` is refused as an illegal
+  call sequence; so is a non-finite or non-positive step size.
 
 Wrappers implement `initialize` (build the core from the parameters) and `step`.
 """
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, Optional
+from typing import Any, Callable, Dict, Optional
 from xml.etree.ElementTree import Element, SubElement
 
+from fmus import pythonfmu_exit
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
@@ -46,6 +56,10 @@ UNITS: Dict[str, tuple] = {
     "kg": ({"kg": 1}, []),
     "1": ({}, [("%", 100.0)]),
     "1/s": ({"s": -1}, []),   # controller gains and valve-model rates
+    "Hz": ({"s": -1}, []),
+    # seed 000 ARX and controller coefficients, in the paper's units (deg of angle, V of valve voltage)
+    "deg/V": ({"kg": -1, "m": -2, "s": 3, "A": 1, "rad": 1, "factor": math.pi / 180.0}, []),
+    "V/deg": ({"kg": 1, "m": 2, "s": -3, "A": -1, "rad": -1, "factor": 180.0 / math.pi}, []),
     # physical parameters of the PAM plants
     "m2": ({"m": 2}, []),
     "m/s": ({"m": 1, "s": -1}, []),
@@ -103,18 +117,29 @@ class PamFmuBase(Fmi2Slave):
     version = "0.1.0"
 
     def __init__(self, **kwargs):
+        self._by_type: Dict[type, Dict[int, Any]] = {Real: {}, Integer: {}, Boolean: {}, String: {}}
+        self._writable_tables: Dict[bool, Dict[type, Dict[int, Any]]] = {}
         super().__init__(**kwargs)
         self._units: Dict[int, tuple] = {}
+        self._ranges: Dict[int, Dict[str, str]] = {}
         self._time: Optional[float] = None
         self._initialized = False
+        self._terminated = False
         self._failure: Optional[str] = None
+        self._call_error: Optional[str] = None
         self._start_time = 0.0
+        self.explicit_parameters: set = set()
+        self._warned_long_step = False
+        # run pythonfmu's exit-time reset while its object is alive (fmus.pythonfmu_exit)
+        pythonfmu_exit.register(pythonfmu_exit.library_of(self.resources, type(self).__name__))
 
     # ------------------------------------------------------------------ registration
     def add_real(self, name: str, causality: str, unit: str, description: str, *,
                  start: Optional[float] = None, variability: Optional[str] = None,
-                 display_unit: Optional[str] = None, initial: Optional[str] = None) -> Real:
-        """Register a Real attribute `name` (SI `unit`, optional `display_unit`)."""
+                 display_unit: Optional[str] = None, initial: Optional[str] = None,
+                 minimum: Optional[float] = None, maximum: Optional[float] = None) -> Real:
+        """Register a Real attribute `name` (SI `unit`, optional `display_unit`, optional
+        physical range `minimum`..`maximum` declared as FMI min/max)."""
         if unit not in UNITS:
             raise ValueError(f"variable {name}: unit {unit!r} is not in fmus.fmu_base.UNITS")
         if display_unit is None:
@@ -130,7 +155,20 @@ class PamFmuBase(Fmi2Slave):
                    initial=Fmi2Initial[initial] if initial else None)
         self.register_variable(var)
         self._units[var.value_reference] = (unit, display_unit)
+        bounds = {key: repr(float(value)) for key, value in (("min", minimum), ("max", maximum))
+                  if value is not None and math.isfinite(value)}
+        if bounds:
+            self._ranges[var.value_reference] = bounds
         return var
+
+    def add_parameter(self, parameter, *, name: Optional[str] = None, description: Optional[str] = None,
+                      start: Optional[float] = None) -> Real:
+        """Register a `fmus.common.parameters.Parameter` as a fixed Real parameter with its
+        unit and admissible range (FMI min/max; a strict bound is declared as its limit)."""
+        return self.add_real(name or parameter.name, "parameter", parameter.unit,
+                             parameter.description if description is None else description,
+                             start=parameter.default if start is None else start,
+                             minimum=parameter.minimum, maximum=parameter.maximum)
 
     def _add_discrete(self, cls, name, causality, description, start, variability):
         if not hasattr(self, name):
@@ -156,6 +194,94 @@ class PamFmuBase(Fmi2Slave):
         """Register a String attribute with explicit variability (discrete or fixed)."""
         return self._add_discrete(String, name, causality, description, start, variability)
 
+    def register_variable(self, var, nested: bool = True):
+        super().register_variable(var, nested)
+        self._by_type[type(var)][var.value_reference] = var
+        self._writable_tables = {}
+
+    # ------------------------------------------------------------------ get and set
+    def _refuse_call(self, message: str) -> None:
+        """Log a caller's error and enter the error state (see the module docstring)."""
+        self.log(message, Fmi2Status.error)
+        if self._call_error is None:
+            self._call_error = message
+
+    def _reference_problem(self, kind, vr) -> str:
+        var = self.vars.get(vr)
+        if var is None:
+            return f"value reference {vr} does not exist (this FMU has 0..{len(self.vars) - 1})"
+        return f"value reference {vr} ({var.name}) is a {type(var).__name__}, not a {kind.__name__}"
+
+    def _writable(self, var) -> Optional[str]:
+        """None if the host may set `var` now (FMI 2.0 sec. 3.2.3), else the reason it may not."""
+        causality = var.causality
+        if causality == Fmi2Causality.input:
+            return None
+        if causality == Fmi2Causality.parameter:
+            if not self._initialized or var.variability == Fmi2Variability.tunable:
+                return None
+            return f"{var.name} is a {var.variability.name} parameter: it cannot change after initialisation"
+        if not self._initialized and var.initial in (Fmi2Initial.exact, Fmi2Initial.approx):
+            return None
+        return f"{var.name} is {'an' if causality.name[0] in 'aeio' else 'a'} {causality.name}: the host cannot set it"
+
+    def _get(self, kind, vrs, convert, fallback):
+        table = self._by_type[kind]
+        values = []
+        for vr in vrs:
+            var = table.get(vr)
+            if var is None:
+                self._refuse_call(f"get{kind.__name__} refused: {self._reference_problem(kind, vr)}")
+                values.append(fallback)
+            else:
+                values.append(convert(var.getter()))
+        return values
+
+    def _writable_now(self, kind) -> Dict[int, Any]:
+        """value reference -> variable of type `kind` that the host may set in the current state."""
+        phase = self._initialized
+        tables = self._writable_tables.get(phase)
+        if tables is None:
+            tables = {k: {vr: v for vr, v in table.items() if self._writable(v) is None}
+                      for k, table in self._by_type.items()}
+            self._writable_tables[phase] = tables
+        return tables[kind]
+
+    def _set(self, kind, vrs, values):
+        table = self._writable_now(kind)
+        for vr, value in zip(vrs, values):
+            var = table.get(vr)
+            if var is not None:
+                var.setter(value)
+                continue
+            var = self._by_type[kind].get(vr)
+            problem = self._reference_problem(kind, vr) if var is None else self._writable(var)
+            self._refuse_call(f"set{kind.__name__} refused, value {value!r} not set: {problem}")
+
+    def get_real(self, vrs):
+        return self._get(Real, vrs, float, math.nan)
+
+    def get_integer(self, vrs):
+        return self._get(Integer, vrs, int, 0)
+
+    def get_boolean(self, vrs):
+        return self._get(Boolean, vrs, bool, False)
+
+    def get_string(self, vrs):
+        return self._get(String, vrs, str, "")
+
+    def set_real(self, vrs, values):
+        self._set(Real, vrs, values)
+
+    def set_integer(self, vrs, values):
+        self._set(Integer, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._set(Boolean, vrs, values)
+
+    def set_string(self, vrs, values):
+        self._set(String, vrs, values)
+
     # ------------------------------------------------------------------ model description
     def to_xml(self, model_options: Dict[str, str] = dict()) -> Element:
         root = super().to_xml(model_options)
@@ -180,6 +306,8 @@ class PamFmuBase(Fmi2Slave):
                 real.set("unit", unit)
                 if display and display != unit:
                     real.set("displayUnit", display)
+                for key, value in self._ranges.get(vr, {}).items():
+                    real.set(key, value)
 
         structure = root.find("ModelStructure")
         outputs = [i + 1 for i, v in enumerate(self.vars.values())
@@ -192,9 +320,22 @@ class PamFmuBase(Fmi2Slave):
 
     # ------------------------------------------------------------------ life cycle
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        if self._initialized:
+            self._refuse_call("Illegal call sequence: setupExperiment after exitInitializationMode (ignored)")
+            return
+        if not math.isfinite(start_time):
+            self._refuse_call(f"setupExperiment refused: start time {start_time!r} s is not finite")
+            return
         self._start_time = float(start_time)
 
+    def enter_initialization_mode(self):
+        if self._initialized:
+            self._refuse_call("Illegal call sequence: enterInitializationMode after exitInitializationMode")
+
     def exit_initialization_mode(self):
+        if self._initialized or self._failure is not None:
+            self._refuse_call("Illegal call sequence: exitInitializationMode called twice (ignored)")
+            return
         try:
             self.initialize()
         except Exception as error:  # refuse the instance, never crash the host
@@ -204,15 +345,29 @@ class PamFmuBase(Fmi2Slave):
         self._time = self._start_time
         self._initialized = True
 
+    def terminate(self):
+        self._terminated = True
+
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._failure is not None:
             self.log(f"doStep refused: {self._failure}", Fmi2Status.error)
             return False
+        if self._call_error is not None:
+            self.log(f"doStep refused: the instance is in the error state after: {self._call_error}",
+                     Fmi2Status.error)
+            return False
         if not self._initialized:
             self.log("Illegal call sequence: doStep before exitInitializationMode", Fmi2Status.error)
             return False
-        if not step_size > 0.0:
-            self.log(f"doStep refused: communication step {step_size!r} s is not positive", Fmi2Status.error)
+        if self._terminated:
+            self.log("Illegal call sequence: doStep after terminate", Fmi2Status.error)
+            return False
+        if not (step_size > 0.0 and math.isfinite(step_size)):
+            self.log(f"doStep refused: communication step {step_size!r} s is not positive and finite",
+                     Fmi2Status.error)
+            return False
+        if not math.isfinite(current_time):
+            self.log(f"doStep refused: communication point {current_time!r} s is not finite", Fmi2Status.error)
             return False
         if abs(current_time - self._time) > 1e-9 * max(1.0, abs(self._time)):
             self.log(f"doStep refused: step starts at t = {current_time!r} s but the FMU is at "
@@ -252,11 +407,28 @@ class PamFmuBase(Fmi2Slave):
             "variables": variables,
             "time": self._time,
             "initialized": self._initialized,
+            "terminated": self._terminated,
             "failure": self._failure,
+            "call_error": self._call_error,
+            "explicit_parameters": sorted(self.explicit_parameters),
+            "warned_long_step": self._warned_long_step,
             "core": self.core_state() if self._initialized else None,
         }
 
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> Dict[str, Any]:
+        try:
+            return Fmi2Slave._fmu_state_from_bytes(state)
+        except Exception as error:  # refused when set (`_set_fmu_state`), never Fatal here
+            return {"unreadable": f"{type(error).__name__}: {error}"}
+
     def _set_fmu_state(self, state: Dict[str, Any]):
+        try:
+            self._restore_fmu_state(state)
+        except Exception as error:  # a state this FMU did not save: an error, never Fatal
+            self._refuse_call(f"setFMUstate refused: not a state of this FMU ({type(error).__name__}: {error})")
+
+    def _restore_fmu_state(self, state: Dict[str, Any]) -> None:
         by_name = {v.name: v for v in self.vars.values()}
         for name, value in state["variables"].items():
             var = by_name[name]
@@ -266,11 +438,77 @@ class PamFmuBase(Fmi2Slave):
                 setattr(self, var.local_name, value)
         self._time = state["time"]
         self._initialized = state["initialized"]
+        self._terminated = state["terminated"]
         self._failure = state["failure"]
+        self._call_error = state["call_error"]
+        self.explicit_parameters = set(state["explicit_parameters"])  # the setters above added every name
+        self._warned_long_step = state["warned_long_step"]
         if state["core"] is not None:
             self.restore_core_state(state["core"])
 
     # ------------------------------------------------------------------ helpers for wrappers
+    def run_samples(self, current_time: float, step_size: float, *, next_index: Callable[[], int],
+                    instant: Callable[[int], float], sample: Callable[[], None], sample_time: float,
+                    save: Callable[[], Any], restore: Callable[[Any], None], refused_note: str = "") -> bool:
+        """The clock of a sampled controller inside an FMU, for every such wrapper.
+
+        The controller samples at its own instants ``instant(k)`` whatever the communication
+        step: a step from t to t + h runs every sample due in [t, t + h) (1e-9 relative
+        tolerance at the end), all with the inputs the host set before the step (held).
+        With h = sample_time and Gauss-Seidel (controller before plant) the command of
+        sample k drives the plant over [t_k, t_k+1]. A step spanning more than one sample
+        is accepted with one warning per instance. If a sample raises, the controller goes
+        back to its state at the step's start (`save`/`restore`) and the step is refused
+        with an error naming the sample's time (plus `refused_note`).
+
+        Parameters
+        ----------
+        next_index : callable
+            The index k of the next sample.
+        instant : callable
+            k -> t_k [s].
+        sample : callable
+            Runs sample `next_index()` and advances the index.
+        sample_time : float
+            Ts [s], for the warning.
+        save, restore : callable
+            The controller's complete state (index included) and its inverse.
+
+        Returns
+        -------
+        bool
+            True if every due sample ran; False (logged) if the step is refused.
+        """
+        end = current_time + step_size
+        tolerance = 1e-9 * max(1.0, abs(end))
+        first = next_index()
+        if instant(first) < end - tolerance:
+            saved = save()
+            try:
+                while instant(next_index()) < end - tolerance:
+                    sample()
+            except Exception as error:  # any failure: the state goes back to the step's start
+                restore(saved)
+                return self.error(f"controller sample at t = {instant(first)!r} s refused: {error}{refused_note}")
+        count = next_index() - first
+        if count > 1 and not self._warned_long_step:
+            self._warned_long_step = True
+            self.warn(f"communication step {step_size!r} s spans {count} samples of sample_time "
+                      f"{sample_time!r} s: they all use the inputs held at the step start")
+        return True
+
+    def track_explicit(self, variable):
+        """Record in `explicit_parameters` when the host sets `variable` (for wrappers whose
+        named parameter set fills in only the values the host did not set). Returns it."""
+        store = variable.setter
+
+        def setter(value, name=variable.name):
+            self.explicit_parameters.add(name)
+            store(value)
+
+        variable.setter = setter
+        return variable
+
     def warn(self, message: str) -> None:
         """Log a warning (fmi2Warning) without failing the call."""
         self.log(message, Fmi2Status.warning)

@@ -66,7 +66,7 @@ def run_cycles(fmu: Path, cycles: int) -> dict:
 
     md = read_model_description(str(fmu))
     folder = extract(str(fmu))
-    step = md.defaultExperiment.stepSize if md.defaultExperiment and md.defaultExperiment.stepSize else 0.01
+    step = float(md.defaultExperiment.stepSize) if md.defaultExperiment and md.defaultExperiment.stepSize else 0.01
     rss = []
     try:
         for cycle in range(cycles):

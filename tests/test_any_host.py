@@ -46,7 +46,7 @@ def test_every_ordered_pair_in_one_process_three_rounds_equals_each_fmu_alone(ca
 
 
 def test_bundles_are_independent_and_hold_only_what_their_script_imports(catalog_fmus):
-    packages = {}
+    packages, names_seen = {}, set()
     for model in MODELS:
         with zipfile.ZipFile(catalog_fmus / f"{model}.fmu") as archive:
             names = archive.namelist()
@@ -55,9 +55,10 @@ def test_bundles_are_independent_and_hold_only_what_their_script_imports(catalog
         assert len(tops) == 1, (model, tops)
         package = tops.pop()
         assert package.startswith(f"pamcosim_{model.lower()}_")
+        names_seen.add(package)
         assert not any(n.startswith("resources/fmus/") for n in names)
         packages[model] = {n.split("/", 2)[2] for n in names if n.startswith(f"resources/{package}/")}
-    assert len({p for p in packages}) == len(MODELS)
+    assert len(names_seen) == len(MODELS)
     # the link plant carries neither arm nor kernel, the controllers no plant, PdFf no signal source
     assert not any("arm" in f or "kernel" in f for f in packages["PamLinkModel"])
     assert "pam_plant/spring_gear_arm.py" not in packages["PamAntagonisticArm"]

@@ -34,9 +34,9 @@ class PamAntagonisticArm(PlantFmuBase):
     input_unit = "V"
     input_start = 5.0
     input_range = "0-10 V"
+    input_bounds = (0.0, 10.0)
 
     def register_parameters(self):
-        self._explicit = set()
         self.add_string("parameter_set", "parameter", "Default parameter set of models.md B.3: calibrated "
                         "(P-cal, fitted to seed 000 Fig. 9) or nominal (P-nom, realistic valve)",
                         start="calibrated")
@@ -45,31 +45,12 @@ class PamAntagonisticArm(PlantFmuBase):
             description = parameter.description
             if parameter.name in _SET_DEPENDENT:
                 description += " (start: P-cal; from parameter_set unless set)"
-            variable = self.add_real(parameter.name, "parameter", parameter.unit, description,
-                                     start=calibrated[parameter.name])
-            self._track_explicit_setting(variable)
+            self.track_explicit(self.add_parameter(parameter, description=description,
+                                                   start=calibrated[parameter.name]))
 
     def input_description(self, name):
         return f"Command of proportional valve {name[5]}: 0-10 V, 5 V = closed centre (clamped to 0-10 V)"
 
-    def _track_explicit_setting(self, variable):
-        plain_setter = variable.setter
-
-        def setter(value):
-            plain_setter(value)
-            self._explicit.add(variable.name)
-
-        variable.setter = setter
-
     def make_core(self):
-        overrides = {name: getattr(self, name) for name in sorted(self._explicit)}
+        overrides = {name: getattr(self, name) for name in sorted(self.explicit_parameters)}
         return AntagonisticArm(str(self.parameter_set), overrides)
-
-    def _get_fmu_state(self):
-        state = super()._get_fmu_state()
-        state["explicit_parameters"] = sorted(self._explicit)
-        return state
-
-    def _set_fmu_state(self, state):
-        super()._set_fmu_state(state)
-        self._explicit = set(state["explicit_parameters"])

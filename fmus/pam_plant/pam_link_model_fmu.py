@@ -19,21 +19,24 @@ class PamLinkModel(PamFmuBase):
         defaults = LinkModelParameters()
         self.add_integer("link", "parameter", "Which Fig. 9 link: 1 or 2", start=defaults.link)
         self.add_real("voltage_centre", "parameter", "V", "Valve voltage of zero deviation (closed centre)",
-                      start=defaults.voltage_centre)
+                      start=defaults.voltage_centre,
+                      minimum=0.0, maximum=10.0)
         self.add_real("voltage_min", "parameter", "V", "Lowest valve voltage; lower commands are clamped",
-                      start=defaults.voltage_min)
+                      start=defaults.voltage_min,
+                      minimum=0.0, maximum=10.0)
         self.add_real("voltage_max", "parameter", "V", "Highest valve voltage; higher commands are clamped",
-                      start=defaults.voltage_max)
+                      start=defaults.voltage_max,
+                      minimum=0.0, maximum=10.0)
         self.add_boolean("noise_enabled", "parameter", "Add the Fig. 9 measurement noise",
                          start=defaults.noise_enabled)
         self.add_real("noise_power", "parameter", "1",
                       "Band-limited white noise power (Simulink noise power) [deg^2 s]",
-                      start=defaults.noise_power)
+                      start=defaults.noise_power, minimum=0.0)
         self.add_real("noise_sample_time", "parameter", "s", "Noise sample time",
-                      start=defaults.noise_sample_time, display_unit="s")
+                      start=defaults.noise_sample_time, display_unit="s", minimum=0.0)
         self.add_integer("noise_seed", "parameter", "Seed of the noise generator", start=defaults.noise_seed)
-        self.add_real("valve_voltage", "input", "V", "Proportional valve command (5 V = closed centre)",
-                      start=defaults.voltage_centre)
+        self.add_real("valve_voltage", "input", "V", "Proportional valve command (5 V = closed centre; "
+                      "clamped to voltage_min..voltage_max)", start=defaults.voltage_centre, minimum=0.0, maximum=10.0)
         self.add_real("joint_angle", "output", "rad",
                       "Joint angle deviation from the operating point (plus noise if enabled)")
         self.core = None
@@ -45,11 +48,16 @@ class PamLinkModel(PamFmuBase):
             noise_power=self.noise_power, noise_sample_time=self.noise_sample_time,
             noise_seed=int(self.noise_seed)))
         self.core.time = self._start_time
+        self._warned_clamped = False
         self.joint_angle = math.radians(self.core.angle_deg)
 
     def step(self, current_time, step_size):
         if not math.isfinite(self.valve_voltage):
             return self.error(f"valve_voltage is not finite ({self.valve_voltage!r}); step refused, state unchanged")
+        if not self.voltage_min <= self.valve_voltage <= self.voltage_max and not self._warned_clamped:
+            self._warned_clamped = True
+            self.warn(f"valve_voltage = {self.valve_voltage!r} V is outside {self.voltage_min!r}..{self.voltage_max!r} V "
+                      "and is clamped (logged once)")
         self.joint_angle = math.radians(self.core.step(step_size, self.valve_voltage))
         return True
 

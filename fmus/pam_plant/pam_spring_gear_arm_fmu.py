@@ -26,11 +26,11 @@ class PamSpringGearArm(PlantFmuBase):
     input_unit = "1"
     input_start = 0.0
     input_range = "0-1"
+    input_bounds = (0.0, 1.0)
 
     def register_parameters(self):
         for parameter in spring_gear_arm.PARAMETERS:
-            self.add_real(parameter.name, "parameter", parameter.unit, parameter.description,
-                          start=parameter.default)
+            self.add_parameter(parameter)
 
     def input_description(self, name):
         pam, valve = name.split("_")[:2]

@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 
+from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE
 from fmus.fmu_base import PamFmuBase
 from fmus.pam_plant.sensors import SEED_PARAMETER, SENSOR_PARAMETERS, Sensors
 
@@ -31,6 +32,8 @@ class PlantFmuBase(PamFmuBase):
         Start value of every input (valves closed), in `input_unit`.
     input_range : str
         The range the core clamps inputs to, for the warning ("0-10 V").
+    input_bounds : (float, float)
+        The same range as numbers, declared as the inputs' min/max.
     """
 
     core_class: type
@@ -38,19 +41,22 @@ class PlantFmuBase(PamFmuBase):
     input_unit: str
     input_start: float
     input_range: str
+    input_bounds: tuple
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.register_parameters()
         for parameter in SENSOR_PARAMETERS:
-            self.add_real(parameter.name, "parameter", parameter.unit, parameter.description,
-                          start=parameter.default)
+            self.add_parameter(parameter)
         self.add_integer(SEED_PARAMETER, "parameter", "Seed of the sensor noise generator (reproducible runs)",
                          start=0)
         for name in self.core_class.input_names:
-            self.add_real(name, "input", self.input_unit, self.input_description(name), start=self.input_start)
+            self.add_real(name, "input", self.input_unit, self.input_description(name), start=self.input_start,
+                          minimum=self.input_bounds[0], maximum=self.input_bounds[1])
         for name, unit in zip(self.core_class.output_names, self.core_class.output_units):
-            self.add_real(name, "output", unit, self.output_descriptions[name])
+            # a gauge pressure cannot go below vacuum
+            self.add_real(name, "output", unit, self.output_descriptions[name],
+                          minimum=-ATMOSPHERIC_PRESSURE if unit == "Pa" else None)
         self.core = None
         self.sensors = None
         self._inputs = np.zeros(len(self.core_class.input_names))

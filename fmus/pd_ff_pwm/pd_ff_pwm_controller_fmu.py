@@ -17,10 +17,8 @@ _DUTIES = ("pam1_inlet_duty", "pam1_exhaust_duty", "pam2_inlet_duty", "pam2_exha
 class PdFfPwmController(PamFmuBase):
     """Seed-001 cascade: joint angles and PAM pressures in, four PWM duty cycles out.
 
-    The controller samples at t0 + k sample_time whatever the communication step: a step
-    from t to t + h runs every sample instant in [t, t + h) with the inputs held at t
-    (Gauss-Seidel, controller before plant: the duties of sample k drive the plant over
-    [t_k, t_k+1]). Inside, angles are deg and pressures bar (seed 001); on the wire rad
+    The controller samples at t0 + k sample_time whatever the communication step
+    (`PamFmuBase.run_samples`); a refused sample also commands the valves closed. Inside, angles are deg and pressures bar (seed 001); on the wire rad
     and Pa gauge. `parameter_set` gives every gain that is not set explicitly.
     """
 
@@ -32,21 +30,20 @@ class PdFfPwmController(PamFmuBase):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._explicit = set()
         for p in cascade.CONTROLLER_PARAMETERS:
             text = p.description
             if p.name in cascade.PARAMETER_SETS["tuned"]:
                 text += " (default: from parameter_set)"
-            self._parameter(self.add_real(p.name, "parameter", p.unit, text, start=p.default))
+            self.track_explicit(self.add_parameter(p, description=text))
         for name, (default, allowed, text) in cascade.TEXT_SETTINGS.items():
-            self._parameter(self.add_string(name, "parameter", text, start=default))
+            self.track_explicit(self.add_string(name, "parameter", text, start=default))
         for name, (default, text) in cascade.SWITCH_SETTINGS.items():
             if name in cascade.PARAMETER_SETS["tuned"]:
                 text += " (default: from parameter_set)"
-            self._parameter(self.add_boolean(name, "parameter", text, start=default))
+            self.track_explicit(self.add_boolean(name, "parameter", text, start=default))
         for p in sgk.MECHANISM_PARAMETERS + MODEL_PARAMETERS:
-            self._parameter(self.add_real(cascade.MECHANISM_PREFIX + p.name, "parameter", p.unit,
-                                          f"controller's arm model: {p.description}", start=p.default))
+            self.track_explicit(self.add_parameter(p, name=cascade.MECHANISM_PREFIX + p.name,
+                                                   description=f"controller's arm model: {p.description}"))
         for name, unit, text in (
             ("joint1_angle", "rad", "Measured joint-1 angle theta1 (absolute)"),
             ("joint2_angle", "rad", "Measured joint-2 angle theta2 (relative to link 1)"),
@@ -61,7 +58,7 @@ class PdFfPwmController(PamFmuBase):
         for name in _DUTIES:
             pam, valve = name.split("_")[0], name.split("_")[1]
             self.add_real(name, "output", "1", f"PWM duty of the {valve} valve of {pam.upper()} (0..1; never "
-                          "both valves of one PAM)", variability="discrete")
+                          "both valves of one PAM)", variability="discrete", minimum=0.0, maximum=1.0)
         for name, unit, text in (
             ("pam1_pressure_reference", "Pa", "p_ref of PAM 1 used by the last sample (gauge, within [0, supply])"),
             ("pam2_pressure_reference", "Pa", "p_ref of PAM 2 used by the last sample"),
@@ -74,17 +71,6 @@ class PdFfPwmController(PamFmuBase):
             self.add_real(name, "output", unit, text, variability="discrete")
         self.core = None
         self._demand_names = None
-        self._warned_long_step = False
-
-    def _parameter(self, variable):
-        """Record that `variable` was set by the host: parameter_set only fills in the others."""
-        store = variable.setter
-
-        def setter(value, name=variable.name):
-            self._explicit.add(name)
-            store(value)
-
-        variable.setter = setter
 
     # ------------------------------------------------------------------ life cycle
     def initialize(self):
@@ -99,7 +85,7 @@ class PdFfPwmController(PamFmuBase):
             name = cascade.MECHANISM_PREFIX + p.name
             settings[name] = getattr(self, name)
         for name in cascade.PARAMETER_SETS["tuned"]:
-            if name not in self._explicit:
+            if name not in self.explicit_parameters:
                 del settings[name]
         self.core = cascade.PdFfPwmController(settings, start_time=self._start_time)
         for name in cascade.PARAMETER_SETS["tuned"]:  # show the gains in use
@@ -111,7 +97,6 @@ class PdFfPwmController(PamFmuBase):
             self._demand_names = _DEMANDS["inputs"]
         else:
             self._demand_names = None
-        self._warned_long_step = False
         self._publish()
 
     def step(self, current_time, step_size):
@@ -127,23 +112,12 @@ class PdFfPwmController(PamFmuBase):
         pressures = (self.pam1_pressure, self.pam2_pressure)
         demands = (getattr(self, self._demand_names[0]), getattr(self, self._demand_names[1])) \
             if self._demand_names else (0.0, 0.0)
-        end = current_time + step_size
-        tolerance = 1e-9 * max(1.0, abs(end))
-        first = core.sample_index
-        if core.sample_instant(first) < end - tolerance:
-            saved = core.get_state()
-            try:
-                while core.sample_instant(core.sample_index) < end - tolerance:
-                    core.step(angles, pressures, demands)
-            except Exception as error:  # any failure: the state goes back to the step's start
-                core.set_state(saved)
-                self._close_valves()
-                return self.error(f"controller sample at t = {core.sample_instant(first)!r} s refused: {error}; "
-                                  "valves commanded closed")
-        if core.sample_index - first > 1 and not self._warned_long_step:
-            self._warned_long_step = True
-            self.warn(f"communication step {step_size!r} s spans {core.sample_index - first} samples of "
-                      f"sample_time {core.sample_time!r} s: they all use the inputs held at the step start")
+        if not self.run_samples(current_time, step_size, next_index=lambda: core.sample_index,
+                                instant=core.sample_instant, sample=lambda: core.step(angles, pressures, demands),
+                                sample_time=core.sample_time, save=core.get_state, restore=core.set_state,
+                                refused_note="; valves commanded closed"):
+            self._close_valves()
+            return False
         for message in core.pop_warnings():
             self.warn(message)
         self._publish()
@@ -162,17 +136,7 @@ class PdFfPwmController(PamFmuBase):
 
     # ------------------------------------------------------------------ FMU state
     def core_state(self):
-        return {"controller": self.core.get_state(), "warned_long_step": self._warned_long_step}
+        return {"controller": self.core.get_state()}
 
     def restore_core_state(self, state):
         self.core.set_state(state["controller"])
-        self._warned_long_step = bool(state["warned_long_step"])
-
-    def _get_fmu_state(self):
-        state = super()._get_fmu_state()
-        state["explicit_parameters"] = sorted(self._explicit)
-        return state
-
-    def _set_fmu_state(self, state):
-        super()._set_fmu_state(state)  # calls every parameter setter: restore the record afterwards
-        self._explicit = set(state["explicit_parameters"])

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from fmus.signal_source.waveforms import read_csv_column
+from fmus.common.csv_columns import read_csv_column
 
 __all__ = ["SEED001_TRAJECTORY", "CosineTrajectory", "CsvTrajectory"]
 

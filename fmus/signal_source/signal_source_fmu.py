@@ -7,6 +7,13 @@ from pythonfmu import DefaultExperiment
 OUTPUTS = {"rad": ("angle", "Reference angle"), "Pa": ("pressure", "Reference gauge pressure"),
            "V": ("voltage", "Reference voltage"), "1": ("ratio", "Dimensionless reference")}
 
+#: the unit of the settings that are not levels (levels are in the 'unit' parameter's unit: "1")
+TIME_UNITS = {"time": "s", "rise_start": "s", "rise_end": "s", "fall_start": "s", "fall_end": "s",
+              "period": "s", "bit_time": "s", "frequency_hz": "Hz", "phase_rad": "rad",
+              "angular_frequency": "rad/s", "duty": "1"}
+#: physical ranges of those settings (a duty is a fraction; periods and rates are positive)
+RANGES = {"duty": (0.0, 1.0), "period": (0.0, None), "bit_time": (0.0, None), "frequency_hz": (0.0, None)}
+
 NUMERIC = {
     "value": "constant: the value", "initial": "step: value before the step", "final": "step: value after",
     "time": "step: switching time [s]", "amplitude": "trapezoid/sine/sawtooth/cosine: amplitude",
@@ -45,8 +52,11 @@ class SignalSource(PamFmuBase):
         self.add_string("unit", "parameter", "Unit of the settings: " + ", ".join(UNIT_TO_SI), start="1")
         for name, text in NUMERIC.items():
             default = _default(name)
-            self.add_real(name, "parameter", "1", text + " (in 'unit' where it is a level)",
-                          start=0.0 if default is None else default)
+            unit = TIME_UNITS.get(name, "1")
+            low, high = RANGES.get(name, (None, None))
+            self.add_real(name, "parameter", unit, text if name in TIME_UNITS else f"{text} (in 'unit')",
+                          start=0.0 if default is None else default, display_unit=unit if unit == "s" else None,
+                          minimum=low, maximum=high)
         for name, text in INTEGERS.items():
             self.add_integer(name, "parameter", text, start=_default(name))
         for name, text in TEXTS.items():

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fmus.common.parameters import Parameter
 from fmus.common.rls import RLS_FORMS, RecursiveLeastSquares
 
 #: seed 000 Table 1: ARX estimates [a1, a2, b1, b2] of each link (deg per V deviation)
@@ -26,6 +27,37 @@ TABLE1_THETA = {
     "link1": (-1.9374, 0.9386, 1.5, -1.4873),
     "link2": (-1.9023, 0.90625, -0.97435, 1.0156),
 }
+
+_INF = math.inf
+#: the controller's real parameters as the FMU declares them (its units; the ARX model is
+#: in deg and V of deviation, seed 000), with their defaults and admissible ranges
+PARAMETERS = (
+    Parameter("sample_time", "s", "Controller sample time Ts", 0.01, 0.0, _INF, True),
+    Parameter("forgetting_factor", "1", "RLS forgetting factor lambda in (0, 1]", 0.99, 0.0, 1.0, True),
+    Parameter("alpha", "1", "Desired closed-loop poles: alpha (double) and alpha +- j omega (z-plane)", 0.5),
+    Parameter("omega", "1", "Imaginary part of the desired complex pole pair (z-plane)", 0.1),
+    Parameter("a1_initial", "1", "Initial ARX a1 (default seed 000 Table 1, link 1)", TABLE1_THETA["link1"][0]),
+    Parameter("a2_initial", "1", "Initial ARX a2", TABLE1_THETA["link1"][1]),
+    Parameter("b1_initial", "deg/V", "Initial ARX b1", TABLE1_THETA["link1"][2]),
+    Parameter("b2_initial", "deg/V", "Initial ARX b2", TABLE1_THETA["link1"][3]),
+    Parameter("initial_covariance", "1", "RLS start covariance P(0) = p0 I, p0 > 0", 1.0, 0.0, _INF, True),
+    Parameter("trace_bound", "1", "RLS covariance trace bound (inf: none)", 1e3, 0.0, _INF, True),
+    Parameter("voltage_centre", "V", "Valve voltage of zero deviation (closed centre)", 5.0, 0.0, 10.0),
+    Parameter("voltage_min", "V", "Lowest valve voltage command (saturation)", 4.5, 0.0, 10.0),
+    Parameter("voltage_max", "V", "Highest valve voltage command (saturation)", 5.5, 0.0, 10.0),
+    Parameter("rls_dead_zone", "rad", "RLS dead zone: samples whose a-priori angle prediction error is within "
+              "it do not update the estimate (about 2-3 times the sensor noise or quantisation; 0: update on "
+              "every sample)", 0.0, 0.0),
+)
+#: the other settings: name -> (default, description)
+SETTINGS = {
+    "prefilter": (False, "2-DOF reference prefilter cancelling the zero of B (bypassed while that zero is "
+                  "outside the unit circle)"),
+    "rls_form": ("covariance", "RLS implementation: covariance or ud (Bierman)"),
+}
+DEFAULTS = {p.name: p.default for p in PARAMETERS}
+#: names of the four ARX start values, in the order of `initial_theta`
+THETA_PARAMETERS = ("a1_initial", "a2_initial", "b1_initial", "b2_initial")
 
 # Design guards (models.md A.4). The system (11) is singular when B(1) = b1 + b2 = 0
 # or when A and B share a root (resultant a1 b1 b2 - a2 b1^2 - b2^2 = 0); the
@@ -165,6 +197,8 @@ def closed_loop_polynomial(theta, design: ControllerPolynomials) -> np.ndarray:
 class StrPpController:
     """Self-tuning pole-placement controller of one link (seed 000), stepped once per sample.
 
+    The defaults are those of `PARAMETERS` and `SETTINGS`.
+
     Parameters
     ----------
     sample_time : float
@@ -204,19 +238,19 @@ class StrPpController:
     def __init__(
         self,
         *,
-        sample_time: float = 0.01,
-        forgetting_factor: float = 0.99,
-        alpha: float = 0.5,
-        omega: float = 0.1,
-        initial_theta=TABLE1_THETA["link1"],
-        initial_covariance: float = 1.0,
-        trace_bound: float = 1e3,
-        voltage_centre: float = 5.0,
-        voltage_min: float = 4.5,
-        voltage_max: float = 5.5,
-        prefilter: bool = False,
-        rls_form: str = "covariance",
-        rls_dead_zone: float = 0.0,
+        sample_time: float = DEFAULTS["sample_time"],
+        forgetting_factor: float = DEFAULTS["forgetting_factor"],
+        alpha: float = DEFAULTS["alpha"],
+        omega: float = DEFAULTS["omega"],
+        initial_theta=tuple(DEFAULTS[name] for name in THETA_PARAMETERS),
+        initial_covariance: float = DEFAULTS["initial_covariance"],
+        trace_bound: float = DEFAULTS["trace_bound"],
+        voltage_centre: float = DEFAULTS["voltage_centre"],
+        voltage_min: float = DEFAULTS["voltage_min"],
+        voltage_max: float = DEFAULTS["voltage_max"],
+        prefilter: bool = SETTINGS["prefilter"][0],
+        rls_form: str = SETTINGS["rls_form"][0],
+        rls_dead_zone: float = math.degrees(DEFAULTS["rls_dead_zone"]),
     ) -> None:
         if not (math.isfinite(sample_time) and sample_time > 0.0):
             raise ValueError(f"sample_time must be finite and > 0, got {sample_time!r}")
@@ -333,14 +367,8 @@ class StrPpController:
         prediction_error = self._estimator.update(regressor, y)  # raises with state unchanged
         theta = self._estimator.parameters
 
-        problem = design_problem(theta)
+        design, design_b1, design_b2, problem = self._design_for(theta)
         design_held = problem is not None
-        if design_held:
-            design = self._design
-            design_b1, design_b2 = self._design_b1, self._design_b2
-        else:
-            design = solve_pole_placement(theta, self.desired)
-            design_b1, design_b2 = float(theta[2]), float(theta[3])
 
         # models.md A.7: the prefilter cancels the zero -b2/b1 of B, only if it is stable
         prefilter_active = self.prefilter and abs(design_b2) < abs(design_b1)
@@ -364,16 +392,7 @@ class StrPpController:
             )
         voltage = min(max(self.voltage_centre + u_demand, self.voltage_min), self.voltage_max)
 
-        if design_held and not self._design_held:
-            self._warnings.append(f"pole-placement design held at the last good controller: {problem}")
-        if self._design_held and not design_held:
-            self._warnings.append("pole-placement design well-conditioned again")
-        if self.prefilter and prefilter_active != self._prefilter_active:
-            self._warnings.append(
-                "reference prefilter active" if prefilter_active
-                else f"reference prefilter bypassed: B zero {-design_b2 / design_b1:.4g} is outside the unit circle"
-            )
-
+        self._note_transitions(problem, prefilter_active, design_b1, design_b2)
         self._y2, self._y1 = self._y1, y
         self._u2, self._u1 = self._u1, voltage - self.voltage_centre  # the applied input, A.2
         self._voltage = voltage
@@ -384,6 +403,27 @@ class StrPpController:
         self._design_held = design_held
         self._prefilter_active = prefilter_active
         return voltage
+
+    def _design_for(self, theta):
+        """(design, b1, b2 it was made for, problem) for estimate `theta`: a new design, or the
+        last good one held (problem: why) while `theta` makes an ill-conditioned one."""
+        problem = design_problem(theta)
+        if problem is not None:
+            return self._design, self._design_b1, self._design_b2, problem
+        return solve_pole_placement(theta, self.desired), float(theta[2]), float(theta[3]), None
+
+    def _note_transitions(self, problem, prefilter_active: bool, design_b1: float, design_b2: float) -> None:
+        """Queue a warning when the design starts or stops being held, or the prefilter switches."""
+        design_held = problem is not None
+        if design_held and not self._design_held:
+            self._warnings.append(f"pole-placement design held at the last good controller: {problem}")
+        if self._design_held and not design_held:
+            self._warnings.append("pole-placement design well-conditioned again")
+        if self.prefilter and prefilter_active != self._prefilter_active:
+            self._warnings.append(
+                "reference prefilter active" if prefilter_active
+                else f"reference prefilter bypassed: B zero {-design_b2 / design_b1:.4g} is outside the unit circle"
+            )
 
     @property
     def outputs(self) -> StrPpOutputs:

@@ -8,16 +8,12 @@ from fmus.fmu_base import PamFmuBase
 from fmus.str_pp_controller import str_pp
 from pythonfmu import DefaultExperiment
 
-_THETA_PARAMETERS = ("a1_initial", "a2_initial", "b1_initial", "b2_initial")
-
 
 class StrPpController(PamFmuBase):
     """STR-PP of one link: reference and measured angle in, valve voltage out.
 
-    The controller samples at t0 + k * sample_time whatever the communication step: a
-    step from t to t + h runs every sample instant in [t, t + h) with the inputs held at
-    t, so with h = sample_time (Gauss-Seidel, controller before plant) the command of
-    sample k drives the plant over [t_k, t_k+1]. Inside, the ARX model is in deg and
+    The controller samples at t0 + k * sample_time whatever the communication step
+    (`PamFmuBase.run_samples`). Inside, the ARX model is in deg and
     volts of deviation from voltage_centre (seed 000); on the wire angles are rad.
     """
 
@@ -28,68 +24,50 @@ class StrPpController(PamFmuBase):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        a1, a2, b1, b2 = str_pp.TABLE1_THETA["link1"]
-        self.add_real("sample_time", "parameter", "s", "Controller sample time Ts", start=0.01, display_unit="s")
-        self.add_real("forgetting_factor", "parameter", "1", "RLS forgetting factor lambda in (0, 1]", start=0.99)
-        self.add_real("alpha", "parameter", "1", "Desired closed-loop poles: alpha (double) and alpha +- j omega "
-                      "(z-plane)", start=0.5)
-        self.add_real("omega", "parameter", "1", "Imaginary part of the desired complex pole pair (z-plane)",
-                      start=0.1)
-        self.add_real("a1_initial", "parameter", "1", "Initial ARX a1 (default seed 000 Table 1, link 1)", start=a1)
-        self.add_real("a2_initial", "parameter", "1", "Initial ARX a2", start=a2)
-        self.add_real("b1_initial", "parameter", "1", "Initial ARX b1 [deg/V]", start=b1)
-        self.add_real("b2_initial", "parameter", "1", "Initial ARX b2 [deg/V]", start=b2)
-        self.add_real("initial_covariance", "parameter", "1", "RLS start covariance P(0) = p0 I, p0 > 0",
-                      start=1.0)
-        self.add_real("trace_bound", "parameter", "1", "RLS covariance trace bound (inf: none)", start=1e3)
-        self.add_real("voltage_centre", "parameter", "V", "Valve voltage of zero deviation (closed centre)",
-                      start=5.0)
-        self.add_real("voltage_min", "parameter", "V", "Lowest valve voltage command (saturation)", start=4.5)
-        self.add_real("voltage_max", "parameter", "V", "Highest valve voltage command (saturation)", start=5.5)
-        self.add_boolean("prefilter", "parameter", "2-DOF reference prefilter cancelling the zero of B "
-                         "(bypassed while that zero is outside the unit circle)", start=False)
-        self.add_string("rls_form", "parameter", "RLS implementation: covariance or ud (Bierman)",
-                        start="covariance")
-        self.add_real("rls_dead_zone", "parameter", "rad", "RLS dead zone: samples whose a-priori angle "
-                      "prediction error is within it do not update the estimate (about 2-3 times the sensor "
-                      "noise or quantisation; 0: update on every sample)", start=0.0)
+        for p in str_pp.PARAMETERS:
+            self.add_parameter(p)
+        prefilter, rls_form = str_pp.SETTINGS["prefilter"], str_pp.SETTINGS["rls_form"]
+        self.add_boolean("prefilter", "parameter", prefilter[1], start=prefilter[0])
+        self.add_string("rls_form", "parameter", rls_form[1], start=rls_form[0])
         self.add_real("reference_angle", "input", "rad", "Reference joint angle (deviation from the operating point)")
         self.add_real("measured_angle", "input", "rad", "Measured joint angle (deviation from the operating point)")
-        self.add_real("valve_voltage", "output", "V", "Proportional valve command", start=5.0,
-                      variability="discrete")
-        for name, description in (
-            ("a1_estimate", "RLS estimate of a1"),
-            ("a2_estimate", "RLS estimate of a2"),
-            ("b1_estimate", "RLS estimate of b1 [deg/V]"),
-            ("b2_estimate", "RLS estimate of b2 [deg/V]"),
-            ("q0", "Controller parameter q0' in force [V/deg]"),
-            ("q2", "Controller parameter q2' in force [V/deg]"),
-            ("beta", "Reference gain beta in force [V/deg]"),
-            ("gamma", "Controller parameter gamma in force"),
-            ("design_held", "1 while the pole-placement design is ill-conditioned and the last good one is used"),
-            ("prefilter_active", "1 while the reference goes through the prefilter"),
+        self.add_real("valve_voltage", "output", "V", "Proportional valve command (within voltage_min.."
+                      "voltage_max)", start=str_pp.DEFAULTS["voltage_centre"], variability="discrete",
+                      minimum=0.0, maximum=10.0)
+        for name, unit, description in (
+            ("a1_estimate", "1", "RLS estimate of a1"),
+            ("a2_estimate", "1", "RLS estimate of a2"),
+            ("b1_estimate", "deg/V", "RLS estimate of b1"),
+            ("b2_estimate", "deg/V", "RLS estimate of b2"),
+            ("q0", "V/deg", "Controller parameter q0' in force"),
+            ("q2", "V/deg", "Controller parameter q2' in force"),
+            ("beta", "V/deg", "Reference gain beta in force"),
+            ("gamma", "1", "Controller parameter gamma in force"),
+            ("design_held", "1", "1 while the pole-placement design is ill-conditioned and the last good one is "
+             "used (a Real flag: the master connects Real signals only)"),
+            ("prefilter_active", "1", "1 while the reference goes through the prefilter (a Real flag)"),
         ):
-            self.add_real(name, "output", "1", description, variability="discrete")
+            self.add_real(name, "output", unit, description, variability="discrete",
+                          minimum=0.0 if name in ("design_held", "prefilter_active") else None,
+                          maximum=1.0 if name in ("design_held", "prefilter_active") else None)
         self.add_real("prediction_error", "output", "rad", "A-priori RLS prediction error of the angle",
                       variability="discrete")
         self.core = None
         self._next_sample = 0
-        self._warned_long_step = False
 
     def initialize(self):
         try:
             self.core = str_pp.StrPpController(
                 sample_time=self.sample_time, forgetting_factor=self.forgetting_factor,
                 alpha=self.alpha, omega=self.omega,
-                initial_theta=tuple(getattr(self, name) for name in _THETA_PARAMETERS),
+                initial_theta=tuple(getattr(self, name) for name in str_pp.THETA_PARAMETERS),
                 initial_covariance=self.initial_covariance, trace_bound=self.trace_bound,
                 voltage_centre=self.voltage_centre, voltage_min=self.voltage_min, voltage_max=self.voltage_max,
                 prefilter=bool(self.prefilter), rls_form=str(self.rls_form),
                 rls_dead_zone=math.degrees(self.rls_dead_zone))
         except ValueError as error:
-            raise ValueError(str(error).replace("initial_theta", "(" + ", ".join(_THETA_PARAMETERS) + ")")) from None
+            raise ValueError(str(error).replace("initial_theta", "(" + ", ".join(str_pp.THETA_PARAMETERS) + ")")) from None
         self._next_sample = 0
-        self._warned_long_step = False
         self._log_core_warnings()
         self._publish()
 
@@ -101,26 +79,26 @@ class StrPpController(PamFmuBase):
             value = getattr(self, name)
             if not math.isfinite(value):
                 return self.error(f"{name} is not finite ({value!r}); step refused, state unchanged")
-        end = current_time + step_size
-        tolerance = 1e-9 * max(1.0, abs(end))
         reference_deg = math.degrees(self.reference_angle)
         measured_deg = math.degrees(self.measured_angle)
-        saved_state, saved_index = self.core.get_state(), self._next_sample
-        try:
-            while self._sample_instant(self._next_sample) < end - tolerance:
-                self.core.step(reference_deg, measured_deg)
-                self._next_sample += 1
-        except Exception as error:  # any failure: the state goes back to the step's start
-            self.core.set_state(saved_state)
-            self._next_sample = saved_index
-            return self.error(f"controller sample at t = {self._sample_instant(saved_index)!r} s refused: {error}")
-        if self._next_sample - saved_index > 1 and not self._warned_long_step:
-            self._warned_long_step = True
-            self.warn(f"communication step {step_size!r} s spans {self._next_sample - saved_index} samples of "
-                      f"sample_time {self.core.sample_time!r} s: they all use the inputs held at the step start")
+        if not self.run_samples(current_time, step_size, next_index=lambda: self._next_sample,
+                                instant=self._sample_instant, sample=lambda: self._sample(reference_deg, measured_deg),
+                                sample_time=self.core.sample_time, save=self._save, restore=self._restore):
+            return False
         self._log_core_warnings()
         self._publish()
         return True
+
+    def _sample(self, reference_deg: float, measured_deg: float) -> None:
+        self.core.step(reference_deg, measured_deg)
+        self._next_sample += 1
+
+    def _save(self):
+        return self.core.get_state(), self._next_sample
+
+    def _restore(self, saved):
+        self.core.set_state(saved[0])
+        self._next_sample = saved[1]
 
     def _log_core_warnings(self):
         for message in self.core.pop_warnings():
@@ -136,10 +114,8 @@ class StrPpController(PamFmuBase):
         self.prefilter_active = float(out.prefilter_active)
 
     def core_state(self):
-        return {"controller": self.core.get_state().tolist(), "next_sample": self._next_sample,
-                "warned_long_step": self._warned_long_step}
+        return {"controller": self.core.get_state().tolist(), "next_sample": self._next_sample}
 
     def restore_core_state(self, state):
         self.core.set_state(np.array(state["controller"], dtype=float))
         self._next_sample = int(state["next_sample"])
-        self._warned_long_step = bool(state["warned_long_step"])

@@ -13,7 +13,8 @@ class PControllerTest(PamFmuBase):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.add_real("kp", "parameter", "1", "Gain [V/rad]", start=2.0)
+        self.add_real("kp", "parameter", "1", "Gain [V/rad] (tunable: read at every step)", start=2.0,
+                      variability="tunable")
         self.add_real("reference", "parameter", "rad", "Constant reference", start=0.05)
         self.add_real("voltage_centre", "parameter", "V", "Output at zero error", start=5.0)
         self.add_real("fail_time", "parameter", "s", "Steps starting at t >= fail_time raise (< 0: never)",
