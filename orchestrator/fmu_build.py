@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
 from fmus.catalog import CATALOG, FMUS_DIR, FmuSource
-from fmus.host_requirements import REQUIREMENTS_FILE
+from fmus.host_requirements import REQUIREMENTS_FILE, parse_requirements
 
 #: pythonfmu options: no external tool (PyFMI and others reject it), FMU state with
 #: serialisation, fixed and variable communication steps
@@ -213,13 +213,24 @@ def build_fmu(source: FmuSource, dest_dir: Path) -> Path:
     return path
 
 
+def _range_text(variable) -> str:
+    low, high = getattr(variable, "min", None), getattr(variable, "max", None)
+    if low is None and high is None:
+        return ""
+    return f"{'' if low is None else low} .. {'' if high is None else high}"
+
+
 def documentation_html(fmu_path: Path, narrative: str) -> str:
     """``documentation/index.html``: the narrative (what it models, equations, sources) and a
     table of every variable with causality, variability, type, unit, start and meaning."""
     from fmpy import read_model_description
 
     md = read_model_description(str(fmu_path))
+    with zipfile.ZipFile(fmu_path) as archive:
+        python, requirements = parse_requirements(archive.read(f"resources/{REQUIREMENTS_FILE}").decode())
     e = html.escape
+    needs = "".join(f"<li><code>{e(requirement)}</code> (imported as <code>{e(module)}</code>)</li>"
+                    for requirement, module in requirements)
     rows = []
     for v in md.modelVariables:
         unit = v.unit or ""
@@ -227,7 +238,8 @@ def documentation_html(fmu_path: Path, narrative: str) -> str:
             unit += f" (display {v.displayUnit})"
         rows.append(f"<tr><td><code>{e(v.name)}</code></td><td>{e(v.causality or '')}</td>"
                     f"<td>{e(v.variability or '')}</td><td>{e(v.type)}</td><td>{e(unit)}</td>"
-                    f"<td>{e('' if v.start is None else str(v.start))}</td><td>{e(v.description or '')}</td></tr>")
+                    f"<td>{e('' if v.start is None else str(v.start))}</td>"
+                    f"<td>{e(_range_text(v))}</td><td>{e(v.description or '')}</td></tr>")
     experiment = md.defaultExperiment
     default = (f"<p>Default experiment: start {experiment.startTime} s, stop {experiment.stopTime} s, "
                f"step {experiment.stepSize} s.</p>") if experiment else ""
@@ -239,14 +251,27 @@ td,th{{border:1px solid #ccc;padding:2px 6px;vertical-align:top}}code{{white-spa
 <p>{e(md.description or '')}</p>
 {narrative}
 <h2>Interface</h2>
-<p>FMI 2.0 co-simulation, built by pam-cosim with pythonfmu {e(md.generationTool or '')}. Every Real is SI
-on the wire; display units are declared in the model description. The FMU needs a Python 3.11
-environment with numpy, scipy, numba and python-control (see the project README for non-Python hosts).
-Invalid parameters are logged as errors at initialisation and every step is then refused with
-fmi2Discard; a non-finite input refuses the step without changing the state.</p>
+<p>FMI 2.0 co-simulation, built by pam-cosim with pythonfmu {e(md.generationTool or '')}. Every Real is in its
+declared unit: SI, except the seed-000 ARX coefficients in deg/V and V/deg, whose unit definitions give
+the factor to SI; display units are declared in the model description, physical ranges as min/max.</p>
+<h2>What the host must provide</h2>
+<p>The FMU runs inside the host's Python interpreter (Python {e(python or '')}) and imports these
+packages from the host's environment (also in <code>resources/{REQUIREMENTS_FILE}</code>; install with
+<code>python -m pip install -r requirements.txt</code>):</p>
+<ul>{needs}</ul>
+<p>A missing package fails <code>fmi2Instantiate</code> with a log message naming it. A host that is not
+Python must load libpython first (for example <code>LD_PRELOAD</code> of <code>libpython3.X.so</code>) and
+point <code>PYTHONPATH</code> at that environment's site-packages.</p>
+<h2>Errors</h2>
+<p>Invalid parameters are logged as errors at initialisation and every step is then refused with
+fmi2Discard; a non-finite input refuses the step without changing the state. A caller's error
+(an unknown value reference, a type mismatch, a fixed parameter or an output set after initialisation, a
+call out of order) is logged naming the reference; pythonfmu 0.7 reports such calls as fmi2OK (it cannot
+return fmi2Error from Python), so the instance then refuses every further doStep with fmi2Discard. No call
+returns fmi2Fatal.</p>
 {default}
 <table><tr><th>name</th><th>causality</th><th>variability</th><th>type</th><th>unit</th><th>start</th>
-<th>meaning</th></tr>
+<th>range</th><th>meaning</th></tr>
 {chr(10).join(rows)}
 </table></body></html>
 """

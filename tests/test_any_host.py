@@ -3,6 +3,7 @@ the other in one process, each extracted, freed and its folder deleted by `simul
 a host Python that lacks a package."""
 from __future__ import annotations
 
+import html
 import json
 import shutil
 import subprocess
@@ -72,11 +73,11 @@ def test_requirements_are_declared_inside_every_fmu(catalog_fmus):
         with zipfile.ZipFile(catalog_fmus / f"{model}.fmu") as archive:
             python, requirements = parse_requirements(archive.read("resources/requirements.txt").decode())
             page = archive.read("documentation/index.html").decode()
-        assert python and python.replace(" ", "") in page.replace(" ", ""), model
+        assert python and html.escape(python) in page, model
         modules = {module for _, module in requirements}
         assert "numpy" in modules, model
         for requirement, module in requirements:
-            assert requirement in page, (model, requirement)
+            assert html.escape(requirement) in page, (model, requirement)
     with zipfile.ZipFile(catalog_fmus / "StrPpController.fmu") as archive:
         _, requirements = parse_requirements(archive.read("resources/requirements.txt").decode())
     assert {m for _, m in requirements} == {"numpy"}  # no numba, no scipy: it imports neither

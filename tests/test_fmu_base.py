@@ -1,6 +1,7 @@
 """The shared FMU base class fixes what pythonfmu 0.7 leaves out."""
 from __future__ import annotations
 
+import math
 import zipfile
 import xml.etree.ElementTree as ET
 
@@ -108,8 +109,8 @@ def test_failed_instantiation_is_an_error_not_a_crash(fmu_dir):
 
 
 def test_fmus_instantiated_after_another_was_freed_still_import(fmu_dir):
-    """All pythonfmu FMUs share one interpreter: the first one's bundled `fmus` package serves
-    the later ones, so its extraction must outlive its instance."""
+    """All pythonfmu FMUs share one interpreter; each imports its own bundled package, so the
+    first one being freed takes nothing from the later ones."""
     first = FmuSlave("first", fmu_dir / "PControllerTest.fmu", 0.01)
     first.setup(0.0, {})
     first.terminate()
@@ -118,3 +119,43 @@ def test_fmus_instantiated_after_another_was_freed_still_import(fmu_dir):
         later.setup(0.0, {})
         later.do_step(0.0, 0.01)
         later.terminate()
+
+
+def _reals(path):
+    return {v.get("name"): v.find("Real") for v in model_description(path).find("ModelVariables")
+            if v.find("Real") is not None}
+
+
+def test_parameter_tables_ranges_are_declared_as_min_max(fmu_dir):
+    """Every parameter declared from a `Parameter` table carries its finite bounds as min/max."""
+    from fmus.pam_plant import spring_gear_arm
+    from fmus.str_pp_controller import str_pp
+
+    for model, table in (("PamSpringGearArm", spring_gear_arm.PARAMETERS), ("StrPpController", str_pp.PARAMETERS)):
+        reals = _reals(fmu_dir / f"{model}.fmu")
+        for p in table:
+            for key, bound in (("min", p.minimum), ("max", p.maximum)):
+                declared = reals[p.name].get(key)
+                if bound in (float("inf"), float("-inf")):
+                    assert declared is None, (model, p.name, key)
+                else:
+                    assert float(declared) == bound, (model, p.name, key)
+
+
+def test_physical_ranges_and_paper_units_of_the_interfaces(fmu_dir):
+    arm = _reals(fmu_dir / "PamAntagonisticArm.fmu")
+    assert (arm["valve1_voltage"].get("min"), arm["valve1_voltage"].get("max")) == ("0.0", "10.0")
+    assert float(arm["pam1a_pressure"].get("min")) == -101325.0  # gauge: not below vacuum
+    duty = _reals(fmu_dir / "PdFfPwmController.fmu")["pam1_inlet_duty"]
+    assert (duty.get("min"), duty.get("max")) == ("0.0", "1.0")
+    strpp = fmu_dir / "StrPpController.fmu"
+    reals = _reals(strpp)
+    assert reals["b1_estimate"].get("unit") == reals["b1_initial"].get("unit") == "deg/V"
+    assert reals["q0"].get("unit") == reals["beta"].get("unit") == "V/deg"
+    units = {u.get("name"): u.find("BaseUnit") for u in model_description(strpp).find("UnitDefinitions")}
+    assert float(units["deg/V"].get("factor")) == pytest.approx(math.pi / 180.0, rel=1e-15)
+    assert float(units["V/deg"].get("factor")) == pytest.approx(180.0 / math.pi, rel=1e-15)
+    source = _reals(fmu_dir / "SignalSource.fmu")
+    assert source["time"].get("unit") == source["period"].get("unit") == "s"
+    assert source["frequency_hz"].get("unit") == "Hz"
+    assert (source["duty"].get("min"), source["duty"].get("max")) == ("0.0", "1.0")

@@ -57,9 +57,9 @@ class RecursiveLeastSquares:
     def __init__(
         self,
         initial_parameters,
-        forgetting_factor: float,
-        initial_covariance: float,
-        trace_bound: float,
+        forgetting_factor: float = 0.99,
+        initial_covariance: float = 1.0,
+        trace_bound: float = 1e3,
         form: str = "covariance",
         dead_zone: float = 0.0,
     ) -> None:
