@@ -75,7 +75,7 @@ def test_trace_bound_caps_covariance_without_excitation():
 
 
 def test_prediction_error_is_a_priori():
-    rls = RecursiveLeastSquares(LINK1_THETA, 0.99)
+    rls = RecursiveLeastSquares(LINK1_THETA, 0.99, 1.0, 1e3)
     phi = np.array([0.3, -0.2, 0.5, 0.4])
     expected = 1.7 - phi @ LINK1_THETA
     assert rls.update(phi, 1.7) == expected
@@ -114,7 +114,8 @@ def test_state_replay_is_bit_identical(form):
     ],
 )
 def test_invalid_parameters_are_refused_naming_the_parameter(kwargs, name):
-    arguments = dict(initial_parameters=np.zeros(4)) | kwargs
+    arguments = dict(initial_parameters=np.zeros(4), forgetting_factor=0.99, initial_covariance=1.0,
+                     trace_bound=1e3) | kwargs
     with pytest.raises(ValueError, match=name):
         RecursiveLeastSquares(**arguments)
 
@@ -129,7 +130,7 @@ def test_invalid_parameters_are_refused_naming_the_parameter(kwargs, name):
     ],
 )
 def test_non_finite_update_leaves_state_unchanged(form, phi, y):
-    rls = RecursiveLeastSquares(LINK1_THETA, 0.99, form=form)
+    rls = RecursiveLeastSquares(LINK1_THETA, 0.99, 1.0, 1e3, form=form)
     rls.update([0.5, 0.1, -0.2, 0.3], 0.7)
     before = rls.get_state()
     with pytest.raises(ValueError):
@@ -141,8 +142,8 @@ def test_non_finite_update_leaves_state_unchanged(form, phi, y):
 def test_dead_zone_skips_small_errors_exactly_and_updates_large_ones_as_without_it(form):
     """models.md A.6: ``|e| <= e_dz`` leaves theta and P as they are; otherwise the plain update."""
     theta0 = [-1.9, 0.9, 0.5, 0.3]
-    with_zone = RecursiveLeastSquares(theta0, forgetting_factor=0.98, form=form, dead_zone=0.05)
-    plain = RecursiveLeastSquares(theta0, forgetting_factor=0.98, form=form)
+    with_zone = RecursiveLeastSquares(theta0, 0.98, 1.0, 1e3, form=form, dead_zone=0.05)
+    plain = RecursiveLeastSquares(theta0, 0.98, 1.0, 1e3, form=form)
     phi = np.array([-0.2, -0.1, 0.4, -0.3])
     predicted = float(phi @ np.array(theta0))
     before = with_zone.get_state()

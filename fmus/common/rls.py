@@ -33,7 +33,8 @@ class RecursiveLeastSquares:
     initial_parameters : array_like, shape (n,)
         Start estimate ``theta(0)``; ``n`` is the number of parameters.
     forgetting_factor : float
-        lambda in (0, 1]; 1 means no forgetting [-].
+        lambda in (0, 1]; 1 means no forgetting [-]. The tuning values have no defaults
+        here: the controller that uses the estimator owns them (`fmus.str_pp_controller.str_pp.PARAMETERS`).
     initial_covariance : float
         p0 > 0, the start covariance is ``P(0) = p0 I`` [units of theta squared
         per unit of y squared].
@@ -57,9 +58,9 @@ class RecursiveLeastSquares:
     def __init__(
         self,
         initial_parameters,
-        forgetting_factor: float = 0.99,
-        initial_covariance: float = 1.0,
-        trace_bound: float = 1e3,
+        forgetting_factor: float,
+        initial_covariance: float,
+        trace_bound: float,
         form: str = "covariance",
         dead_zone: float = 0.0,
     ) -> None:
