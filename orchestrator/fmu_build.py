@@ -277,12 +277,24 @@ returns fmi2Fatal.</p>
 """
 
 
+#: the project's model reference; every FMU carries a copy as ``documentation/models.md``
+MODEL_REFERENCE = FMUS_DIR.parent / "docs" / "models.md"
+
+
 def add_documentation(fmu_path: Path, narrative_file: Path) -> None:
-    """Append ``documentation/index.html`` to a built FMU."""
+    """Append ``documentation/index.html`` and the model reference it cites
+    (``documentation/models.md``, when the source tree has it) to a built FMU."""
     narrative = narrative_file.read_text() if narrative_file.is_file() else ""
+    reference = MODEL_REFERENCE.read_text() if MODEL_REFERENCE.is_file() else None
+    if reference is not None:
+        narrative += ("<p>Section numbers such as \u201cmodels.md B.3\u201d refer to the model reference that travels "
+                      "with this FMU: <a href=\"models.md\">documentation/models.md</a> (equations, parameters with "
+                      "their sources, findings).</p>")
     page = documentation_html(fmu_path, narrative)
     with zipfile.ZipFile(fmu_path, "a", zipfile.ZIP_DEFLATED) as archive:
         archive.writestr("documentation/index.html", page)
+        if reference is not None:
+            archive.writestr("documentation/models.md", reference)
 
 
 def check_unique_scripts(sources: Sequence[FmuSource]) -> None:

@@ -58,29 +58,6 @@ def _dependency_digest(kernel_source: bytes) -> str:
     return digest.hexdigest()[:20]
 
 
-_codegen_ready = False
-
-
-def _compile_once_in_this_process() -> None:
-    """Compile one trivial function before any kernel is loaded from numba's cache.
-
-    A mitigation for a bug outside this project: pythonfmu 0.7's binary runs
-    ``finalizePythonInterpreter`` at process exit and reads an object that an earlier exit
-    handler already freed (valgrind: "Invalid read ... inside a block of size 128 free'd",
-    allocated by ``pythonfmu::createInstance``). Whether that use-after-free corrupts the
-    heap depends on how the freed memory was reused; with cached numba kernels it made
-    ``fmpy.simulate_fmu`` on a plant FMU abort at exit in about half the runs ("corrupted
-    double-linked list", after all results were delivered). One real compilation first
-    (0.1-0.4 s, once per process) changes the allocation pattern: 0 of 30 to 2 of 20 runs
-    aborted afterwards. It lowers the rate, it does not fix pythonfmu (README, "Known
-    limitations").
-    """
-    global _codegen_ready
-    if not _codegen_ready:
-        numba.njit(lambda x: x + 1)(1)
-        _codegen_ready = True
-
-
 def load_kernel(module_name: str) -> ModuleType:
     """Import the numba kernel module `module_name` from its persistent copy.
 
@@ -113,7 +90,6 @@ def load_kernel(module_name: str) -> ModuleType:
         warnings.warn(f"kernel cache {copy.parent} not writable ({error}); "
                       f"{module_name} compiles in every process", RuntimeWarning, stacklevel=2)
         return importlib.import_module(module_name)
-    _compile_once_in_this_process()
     cached_spec = importlib.util.spec_from_file_location(cached_name, copy)
     module = importlib.util.module_from_spec(cached_spec)
     sys.modules[cached_name] = module
