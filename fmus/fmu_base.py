@@ -118,7 +118,7 @@ class PamFmuBase(Fmi2Slave):
 
     def __init__(self, **kwargs):
         self._by_type: Dict[type, Dict[int, Any]] = {Real: {}, Integer: {}, Boolean: {}, String: {}}
-        self._writable_tables: Dict[bool, Dict[type, Dict[int, Any]]] = {}
+        self._settable: Optional[Dict[type, Dict[int, Any]]] = None
         super().__init__(**kwargs)
         self._units: Dict[int, tuple] = {}
         self._ranges: Dict[int, Dict[str, str]] = {}
@@ -197,7 +197,7 @@ class PamFmuBase(Fmi2Slave):
     def register_variable(self, var, nested: bool = True):
         super().register_variable(var, nested)
         self._by_type[type(var)][var.value_reference] = var
-        self._writable_tables = {}
+        self._settable = None
 
     # ------------------------------------------------------------------ get and set
     def _refuse_call(self, message: str) -> None:
@@ -237,29 +237,36 @@ class PamFmuBase(Fmi2Slave):
                 values.append(convert(var.getter()))
         return values
 
-    def _writable_now(self, kind) -> Dict[int, Any]:
-        """value reference -> variable of type `kind` that the host may set in the current state."""
-        phase = self._initialized
-        tables = self._writable_tables.get(phase)
-        if tables is None:
-            tables = {k: {vr: v for vr, v in table.items() if self._writable(v) is None}
-                      for k, table in self._by_type.items()}
-            self._writable_tables[phase] = tables
-        return tables[kind]
+    def _settable_tables(self) -> Dict[type, Dict[int, Any]]:
+        """type -> {value reference -> variable} the host may set in the current state; cached
+        until the state changes (`_settable` is reset on registration and (re)initialisation)."""
+        if self._settable is None:
+            self._settable = {k: {vr: v for vr, v in table.items() if self._writable(v) is None}
+                              for k, table in self._by_type.items()}
+        return self._settable
 
     def _set(self, kind, vrs, values):
-        table = self._writable_now(kind)
+        table = (self._settable or self._settable_tables())[kind]
         for vr, value in zip(vrs, values):
             var = table.get(vr)
-            if var is not None:
+            if var is None:
+                var = self._by_type[kind].get(vr)
+                problem = self._reference_problem(kind, vr) if var is None else self._writable(var)
+                self._refuse_call(f"set{kind.__name__} refused, value {value!r} not set: {problem}")
+            else:
                 var.setter(value)
-                continue
-            var = self._by_type[kind].get(vr)
-            problem = self._reference_problem(kind, vr) if var is None else self._writable(var)
-            self._refuse_call(f"set{kind.__name__} refused, value {value!r} not set: {problem}")
 
+    # get_real and set_real are the hot path of every co-simulation step: plain loops, no
+    # extra call layer (the other types share `_get` / `_set`)
     def get_real(self, vrs):
-        return self._get(Real, vrs, float, math.nan)
+        table = self._by_type[Real]
+        values = []
+        for vr in vrs:
+            var = table.get(vr)
+            if var is None:
+                return self._get(Real, vrs, float, math.nan)  # logs the bad reference
+            values.append(float(var.getter()))
+        return values
 
     def get_integer(self, vrs):
         return self._get(Integer, vrs, int, 0)
@@ -271,7 +278,13 @@ class PamFmuBase(Fmi2Slave):
         return self._get(String, vrs, str, "")
 
     def set_real(self, vrs, values):
-        self._set(Real, vrs, values)
+        table = (self._settable or self._settable_tables())[Real]
+        for vr, value in zip(vrs, values):
+            var = table.get(vr)
+            if var is None:
+                self._set(Real, [vr], [value])  # logs why it is refused
+            else:
+                var.setter(value)
 
     def set_integer(self, vrs, values):
         self._set(Integer, vrs, values)
@@ -344,6 +357,7 @@ class PamFmuBase(Fmi2Slave):
             return
         self._time = self._start_time
         self._initialized = True
+        self._settable = None
 
     def terminate(self):
         self._terminated = True
@@ -438,6 +452,7 @@ class PamFmuBase(Fmi2Slave):
                 setattr(self, var.local_name, value)
         self._time = state["time"]
         self._initialized = state["initialized"]
+        self._settable = None
         self._terminated = state["terminated"]
         self._failure = state["failure"]
         self._call_error = state["call_error"]
