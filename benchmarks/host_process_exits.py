@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 import fmpy  # noqa: E402
 from fmpy import extract, read_model_description  # noqa: E402
 
-from orchestrator.fmu_build import build_all  # noqa: E402
+from orchestrator.interop.fmu_build import build_all  # noqa: E402
 from orchestrator.interop.host_env import host_environment  # noqa: E402
 from orchestrator.interop.ssp import export_ssp, parameter_set_name  # noqa: E402
 from orchestrator.cosim.system import load_scenario  # noqa: E402
