@@ -55,3 +55,16 @@ def rt_priority_args() -> list[str]:
 def rig_rt_priority_args() -> list[str]:
     """The same for a rig emulator process (a higher priority than the masters')."""
     return ["--rt-priority", str(RIG_PRIORITY)] if RIG_PRIORITY else []
+
+
+@pytest.fixture(scope="session")
+def c_fmu_dir(tmp_path_factory) -> Path:
+    """A folder with the C FMUs of ``tests/c_fmus`` (Counter, FeedThrough), compiled from
+    source; the test is skipped when the machine has no C compiler."""
+    from tests.c_fmus.build import build_c_fmus, c_compiler
+
+    if c_compiler() is None:
+        pytest.skip("the C test FMUs need a C compiler (cc or gcc on PATH)")
+    out = tmp_path_factory.mktemp("c_fmus")
+    build_c_fmus(out)
+    return out

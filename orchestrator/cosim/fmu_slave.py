@@ -2,7 +2,10 @@
 
 The friendly fmpy layer (`FMU2Slave`) is used for the life cycle; the per-step hot path
 (`FmuSlave.stepper`) calls the raw ctypes functions with value-reference and value arrays
-allocated once, which numpy views share, so a step allocates nothing.
+allocated once, which numpy views share, so a step allocates nothing. Signals of every
+FMI type go through it: Reals, Integers (and Enumerations) and Booleans straight between
+the master's typed vectors and the FMU; Strings are encoded and decoded per step (the one
+type that allocates: a text is an object).
 """
 from __future__ import annotations
 
@@ -17,9 +20,9 @@ import numpy as np
 from fmpy import extract
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
-from orchestrator.cosim.slave import Slave, SlaveError, check_stepper_arguments
+from orchestrator.cosim.slave import Slave, SlaveError, TypedBinding, check_stepper_arguments, signals_by_vector
 from orchestrator.fmi.archive import check_archive
-from orchestrator.fmi.model_description import FmuDescription, ModelDescriptionError, signal_of
+from orchestrator.fmi.model_description import FmuDescription, ModelDescriptionError, signal_of, typed_value
 
 #: one extraction per FMU file, shared by its instances and kept until the process ends:
 #: all pythonfmu FMUs share one interpreter, so the first pam-cosim FMU loaded provides the
@@ -62,8 +65,8 @@ class FmuSlave(Slave):
     step_size : float
         Communication step of this instance [s].
     inputs, outputs : sequence of str, optional
-        Real variables exchanged with the master, in vector order (default: every Real
-        input, every Real output).
+        Variables exchanged with the master, of any FMI type, in this order (default: every
+        input, every output).
     """
 
     def __init__(self, name: str, path, step_size: float, inputs: Sequence[str] | None = None,
@@ -79,9 +82,9 @@ class FmuSlave(Slave):
         self.description = FmuDescription(self.path)
         self.model_description = self.description.model_description
         self.variables = self.description.variables
-        reals = [v for v in self.model_description.modelVariables if v.type == "Real"]
-        in_names = list(inputs) if inputs is not None else [v.name for v in reals if v.causality == "input"]
-        out_names = list(outputs) if outputs is not None else [v.name for v in reals if v.causality == "output"]
+        declared = self.model_description.modelVariables
+        in_names = list(inputs) if inputs is not None else [v.name for v in declared if v.causality == "input"]
+        out_names = list(outputs) if outputs is not None else [v.name for v in declared if v.causality == "output"]
         try:
             self.inputs = tuple(signal_of(self.model_description, self._variable(n, "input")) for n in in_names)
             self.outputs = tuple(signal_of(self.model_description, self._variable(n, ("output", "local")))
@@ -98,8 +101,6 @@ class FmuSlave(Slave):
             raise SlaveError(f"{self.name}: no variable {name!r} in {self.path.name}")
         variable = self.variables[name]
         allowed = (causality,) if isinstance(causality, str) else causality
-        if variable.type != "Real":
-            raise SlaveError(f"{self.name}.{name} is {variable.type}, only Real signals can be connected")
         if variable.causality not in allowed:
             raise SlaveError(f"{self.name}.{name} has causality {variable.causality}, expected {'/'.join(allowed)}")
         return variable
@@ -141,7 +142,7 @@ class FmuSlave(Slave):
                 self.set_parameter(name, value)
             self._fmu.enterInitializationMode()
             for signal in self.inputs:
-                self._fmu.setReal([self.variables[signal.name].valueReference], [signal.start])
+                self._set_typed(self.variables[signal.name], signal.start)
             self._fmu.exitInitializationMode()
         except SlaveError:
             raise
@@ -158,22 +159,23 @@ class FmuSlave(Slave):
         if variable is None or variable.causality not in ("parameter", "input"):
             known = ", ".join(sorted(self.parameter_names()))
             raise SlaveError(f"{self.name}: unknown parameter {name!r} (parameters: {known})")
-        vr = [variable.valueReference]
         try:
-            if variable.type == "Real":
-                self._fmu.setReal(vr, [float(value)])
-            elif variable.type in ("Integer", "Enumeration"):
-                if isinstance(value, bool) or int(value) != float(value):
-                    raise ValueError
-                self._fmu.setInteger(vr, [int(value)])
-            elif variable.type == "Boolean":
-                if not isinstance(value, (bool, int)) or value not in (0, 1, True, False):
-                    raise ValueError
-                self._fmu.setBoolean(vr, [bool(value)])
-            else:
-                self._fmu.setString(vr, [str(value)])
-        except (TypeError, ValueError):
-            raise SlaveError(f"{self.name}.{name}: value {value!r} is not a valid {variable.type}") from None
+            self._set_typed(variable, typed_value(variable, value))
+        except ValueError as error:
+            raise SlaveError(f"{self.name}.{error}") from None
+
+    def _set_typed(self, variable, value) -> None:
+        """fmpy's set call of `variable`'s type (setup only: it allocates)."""
+        vr = [variable.valueReference]
+        kind = variable.type
+        if kind == "Real":
+            self._fmu.setReal(vr, [value])
+        elif kind in ("Integer", "Enumeration"):
+            self._fmu.setInteger(vr, [value])
+        elif kind == "Boolean":
+            self._fmu.setBoolean(vr, [value])
+        else:
+            self._fmu.setString(vr, [value])
 
     def _raw_functions(self) -> tuple:
         """fmi2SetReal, fmi2GetReal and fmi2DoStep as the ctypes functions of the FMU's
@@ -192,9 +194,10 @@ class FmuSlave(Slave):
         return functions
 
     def _prepare_hot_path(self) -> None:
-        n_in, n_out = len(self.inputs), len(self.outputs)
-        self._in_vr = (ctypes.c_uint * max(n_in, 1))(*[self.variables[s.name].valueReference for s in self.inputs])
-        self._out_vr = (ctypes.c_uint * max(n_out, 1))(*[self.variables[s.name].valueReference for s in self.outputs])
+        real_in, real_out = self._real_signals(self.inputs), self._real_signals(self.outputs)
+        n_in, n_out = len(real_in), len(real_out)
+        self._in_vr = (ctypes.c_uint * max(n_in, 1))(*[self.variables[s.name].valueReference for s in real_in])
+        self._out_vr = (ctypes.c_uint * max(n_out, 1))(*[self.variables[s.name].valueReference for s in real_out])
         self._in_buf = (ctypes.c_double * max(n_in, 1))()
         self._out_buf = (ctypes.c_double * max(n_out, 1))()
         # numpy views sharing the ctypes buffers
@@ -203,7 +206,15 @@ class FmuSlave(Slave):
         self._set_real, self._get_real, self._do_step = self._raw_functions()
         self._component = self._fmu.component
         self._n_in, self._n_out = n_in, n_out
+        self._typed_in = [_TypedValues(self, vector, positions, "set")
+                          for vector, positions in signals_by_vector(self.inputs).items() if vector != "Real"]
+        self._typed_out = [_TypedValues(self, vector, positions, "get")
+                           for vector, positions in signals_by_vector(self.outputs).items() if vector != "Real"]
         self._fetch_outputs()
+
+    @staticmethod
+    def _real_signals(signals) -> list:
+        return [s for s in signals if s.vector == "Real"]
 
     def _raise_status(self, function: str, status: int, current_time: float | None = None) -> None:
         """Raise the `SlaveError` for a failed raw call (status > fmi2Warning)."""
@@ -212,11 +223,13 @@ class FmuSlave(Slave):
         raise SlaveError(f"{self.name}: {function}{when} returned {_STATUS.get(status, status)}: {message}")
 
     def _fetch_outputs(self) -> None:
-        """Read the FMU's outputs into the output buffer (raw fmi2GetReal)."""
+        """Read the FMU's outputs into the output buffers (raw fmi2GetReal, fmi2GetInteger, ...)."""
         if self._n_out:
             status = self._get_real(self._component, self._out_vr, self._n_out, self._out_buf)
             if status > 1:
                 self._raise_status("fmi2GetReal", status)
+        for values in self._typed_out:
+            values.transfer()
 
     def _bind_outputs(self, view: np.ndarray) -> None:
         """Let fmi2GetReal write straight into `view` (a contiguous float64 slice of the
@@ -228,30 +241,56 @@ class FmuSlave(Slave):
         self._output_values = view
 
     # ------------------------------------------------------------------ Slave interface
-    def stepper(self, source: np.ndarray, input_index: np.ndarray, outputs: np.ndarray):
+    def stepper(self, source: np.ndarray, input_index: np.ndarray, outputs: np.ndarray, typed=()):
         """The raw FMI calls on preallocated buffers (see `Slave.stepper`): the inputs are
-        gathered straight into the ctypes input buffer, fmi2GetReal writes into `outputs`,
-        and a step allocates nothing."""
-        check_stepper_arguments(self, source, input_index, outputs)
+        gathered straight into the ctypes input buffers, fmi2GetReal (fmi2GetInteger,
+        fmi2GetBoolean) writes into the master's vectors, and a step allocates nothing
+        (but for String signals, which are decoded into str objects)."""
+        check_stepper_arguments(self, source, input_index, outputs, typed)
         self._bind_outputs(outputs)
         component, set_real, do_step, get_real = self._component, self._set_real, self._do_step, self._get_real
         in_vr, n_in, in_buf, in_view = self._in_vr, self._n_in, self._in_buf, self._input_values
         out_vr, n_out, out_buf = self._out_vr, self._n_out, self._out_buf
         fail = self._raise_status
+        if not typed:
+            def step(t: float, h: float) -> None:
+                if n_in:
+                    source.take(input_index, out=in_view)
+                    if (status := set_real(component, in_vr, n_in, in_buf)) > 1:
+                        fail("fmi2SetReal", status, t)
+                if (status := do_step(component, t, h, 1)) > 1:
+                    fail("doStep", status, t)
+                if n_out and (status := get_real(component, out_vr, n_out, out_buf)) > 1:
+                    fail("fmi2GetReal", status, t)
+
+            return step
+        binding = {b.vector: b for b in typed}
+        setters = [values.bound_setter(binding[values.vector]) for values in self._typed_in]
+        getters = [values.bound_getter(binding[values.vector]) for values in self._typed_out]
 
         def step(t: float, h: float) -> None:
             if n_in:
                 source.take(input_index, out=in_view)
                 if (status := set_real(component, in_vr, n_in, in_buf)) > 1:
                     fail("fmi2SetReal", status, t)
+            for set_typed in setters:
+                set_typed(t)
             if (status := do_step(component, t, h, 1)) > 1:
                 fail("doStep", status, t)
             if n_out and (status := get_real(component, out_vr, n_out, out_buf)) > 1:
                 fail("fmi2GetReal", status, t)
+            for get_typed in getters:
+                get_typed(t)
 
         return step
 
-    def set_inputs(self, values: Sequence[float]) -> None:
+    def set_inputs(self, values: Sequence) -> None:
+        if self._typed_in:
+            values = list(values)
+            for typed in self._typed_in:
+                typed.store([values[p] for p in typed.positions])
+                typed.transfer()
+            values = [values[p] for p, s in enumerate(self.inputs) if s.vector == "Real"]
         self._input_values[:] = values
         if self._n_in:
             status = self._set_real(self._component, self._in_vr, self._n_in, self._in_buf)
@@ -263,9 +302,19 @@ class FmuSlave(Slave):
         if status > 1:
             self._raise_status("doStep", status, current_time)
 
-    def get_outputs(self) -> Sequence[float]:
+    def get_outputs(self) -> Sequence:
         self._fetch_outputs()
-        return self._output_values
+        if not self._typed_out:
+            return self._output_values
+        values: list = [None] * len(self.outputs)
+        reals = iter(self._output_values.tolist())
+        for p, signal in enumerate(self.outputs):
+            if signal.vector == "Real":
+                values[p] = next(reals)
+        for typed in self._typed_out:
+            for p, value in zip(typed.positions, typed.values()):
+                values[p] = value
+        return values
 
     def get_state(self):
         return self._fmu.getFMUstate()
@@ -285,3 +334,99 @@ class FmuSlave(Slave):
             except Exception:
                 pass
         self._unzip_dir = None
+
+
+#: vector -> (FMI set function, FMI get function, ctypes element type)
+_TYPED_CALLS = {"Integer": ("fmi2SetInteger", "fmi2GetInteger", ctypes.c_int),
+                "Boolean": ("fmi2SetBoolean", "fmi2GetBoolean", ctypes.c_int),
+                "String": ("fmi2SetString", "fmi2GetString", ctypes.c_char_p)}
+
+
+class _TypedValues:
+    """The inputs (`direction` ``set``) or outputs (``get``) of one FMU of one non-Real
+    vector: their value references and a ctypes value buffer, allocated once, and the raw
+    FMI call that moves the buffer to or from the FMU. Integers and Booleans are C ints, so
+    the buffer of the outputs can be the master's vector itself (`bound_getter`); Strings
+    are encoded to and decoded from UTF-8 bytes."""
+
+    def __init__(self, slave: FmuSlave, vector: str, positions: list[int], direction: str):
+        signals = slave.inputs if direction == "set" else slave.outputs
+        self.slave, self.vector, self.positions, self.direction = slave, vector, positions, direction
+        set_name, get_name, element = _TYPED_CALLS[vector]
+        self.function_name = set_name if direction == "set" else get_name
+        self.function = getattr(slave._fmu.dll, self.function_name)
+        if self.function.argtypes is None:
+            raise SlaveError(f"{slave.name}: fmpy did not prepare {self.function_name} of {slave.path.name}")
+        self.n = len(positions)
+        self.vr = (ctypes.c_uint * self.n)(*[slave.variables[signals[p].name].valueReference for p in positions])
+        self.buffer = (element * self.n)()
+        #: numbers: the values as a numpy view of the buffer (or of the master's vector)
+        self.view = None if vector == "String" else np.ctypeslib.as_array(self.buffer)
+        self.component = slave._fmu.component
+
+    def transfer(self, t: float | None = None) -> None:
+        """One raw set or get call of the whole buffer."""
+        if (status := self.function(self.component, self.vr, self.n, self.buffer)) > 1:
+            self.slave._raise_status(self.function_name, status, t)
+
+    def store(self, values) -> None:
+        """Put `values` (Python values of the signals' type) into the buffer."""
+        for j, value in enumerate(values):
+            if self.vector == "String":
+                self.buffer[j] = str(value).encode("utf-8")
+            else:
+                self.view[j] = int(value)
+
+    def values(self) -> list:
+        """The buffer as Python values (str for Strings, bool for Booleans, int for Integers)."""
+        if self.vector == "String":
+            return [(b or b"").decode("utf-8", "replace") for b in self.buffer]
+        if self.vector == "Boolean":
+            return [bool(v) for v in self.view.tolist()]
+        return self.view.tolist()
+
+    def bound_setter(self, binding):
+        """``set(t)``: gather the inputs from the master's vector, one raw set call."""
+        source, index, transfer = binding.source, binding.input_index, self.transfer
+        if self.vector == "String":
+            buffer, n = self.buffer, self.n
+
+            def set_strings(t: float) -> None:
+                for j in range(n):
+                    buffer[j] = source[index[j]].encode("utf-8")
+                transfer(t)
+
+            return set_strings
+        view = self.view
+
+        def set_numbers(t: float) -> None:
+            source.take(index, out=view)
+            transfer(t)
+
+        return set_numbers
+
+    def bound_getter(self, binding):
+        """``get(t)``: one raw get call into the master's vector (Strings: decoded into it)."""
+        outputs = binding.outputs
+        if self.vector == "String":
+            transfer, buffer = self.transfer, self.buffer
+
+            def get_strings(t: float) -> None:
+                transfer(t)
+                for j, text in enumerate(buffer):
+                    outputs[j] = (text or b"").decode("utf-8", "replace")
+
+            get_strings(None)
+            return get_strings
+        outputs[:] = self.view
+        self.buffer = outputs.ctypes.data_as(ctypes.POINTER(ctypes.c_int))
+        self.view = outputs  # also keeps the memory alive
+        function, component, vr, n, buffer, fail = (self.function, self.component, self.vr, self.n, self.buffer,
+                                                    self.slave._raise_status)
+        name = self.function_name
+
+        def get_numbers(t: float) -> None:
+            if (status := function(component, vr, n, buffer)) > 1:
+                fail(name, status, t)
+
+        return get_numbers

@@ -22,11 +22,16 @@ output after doStep(t, h) belongs to t + h, so stepping a source last lets its c
 sample the reference at their step's start time t, in both modes.
 
 Every slave is stepped through the function its `Slave.stepper` returns, bound once to
-one preallocated value vector (each slave's outputs are a slice of it); the master knows
-no slave type. The FMU slave's stepper gathers its inputs straight into the FMU's ctypes
-buffer and lets fmi2GetReal write into the vector, so the hot loop allocates nothing. In
-Jacobi mode the inputs are gathered from a copy of the vector taken at the start of the
-macro step.
+preallocated value vectors, one per signal type (`orchestrator.signals.VECTORS`: Real,
+Integer (with Enumeration), Boolean, String); each slave's outputs of a type are a slice
+of that type's vector. The master knows no slave type. The FMU slave's stepper gathers its
+inputs straight into the FMU's ctypes buffers and lets fmi2GetReal (fmi2GetInteger, ...)
+write into the vectors, so the hot loop allocates nothing (Strings aside: a text is an
+object). In Jacobi mode the inputs are gathered from copies of the vectors taken at the
+start of the macro step.
+
+A connection joins an output and an input of the same FMI type (and, for Reals, the same
+unit); anything else is refused when the master is built, naming both ends.
 """
 from __future__ import annotations
 
@@ -34,16 +39,16 @@ import math
 import signal
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Mapping, Optional
 
 import numpy as np
 
 from orchestrator.cosim.recorder import Recorder
 from orchestrator.cosim.result import RunOutcome, RunStatus
-from orchestrator.cosim.slave import Slave, SlaveError
+from orchestrator.cosim.slave import Slave, SlaveError, TypedBinding, typed_vectors
 from orchestrator.cosim.system import ScenarioError, System
-from orchestrator.signals import Signal
+from orchestrator.signals import DTYPE, VECTORS, Signal
 
 
 def common_step(steps) -> float:
@@ -89,9 +94,24 @@ class _Port:
 
     slave: Slave
     every: int                 # stepped every `every` macro steps
-    input_index: np.ndarray    # indices into the master's value vector
-    output_start: int
+    input_index: np.ndarray    # indices into the master's Real vector
+    output_start: int          # its Real outputs: Real vector[output_start:output_stop]
     output_stop: int
+    #: the other vectors it uses: vector -> (input indices, output start, output stop)
+    typed: dict = field(default_factory=dict)
+
+
+def _an(word: str) -> str:
+    return f"{'an' if word[0] in 'AEIOU' else 'a'} {word}"
+
+
+def check_connection(system_name: str, src: str, output: Signal, dst: str, wanted: Signal) -> None:
+    """Refuse a connection whose ends differ in FMI type, or (Reals) in unit."""
+    if output.type != wanted.type:
+        raise ScenarioError(f"{system_name}: type mismatch {src} [{output.type}] -> {dst} [{wanted.type}]: "
+                            f"{_an(output.type)} output cannot feed {_an(wanted.type)} input")
+    if output.unit != wanted.unit:
+        raise ScenarioError(f"{system_name}: unit mismatch {src} [{output.unit}] -> {dst} [{wanted.unit}]")
 
 
 class _WallTimeLimitExceeded(Exception):
@@ -136,19 +156,20 @@ class Master:
         self.wall_time_limit = wall_time_limit
         steps = [s.step_size for s in self.slaves.values()]
         self.macro_step = common_step(steps)
-        # value vector: [outputs of each slave..., start values of unconnected inputs...]
-        index: dict[str, int] = {}
+        # one vector per type: [outputs of each slave..., start values of unconnected inputs...]
+        index: dict[str, tuple[str, int]] = {}   # "inst.signal" -> (vector, position)
         signals: dict[str, Signal] = {}
-        position = 0
+        size = dict.fromkeys(VECTORS, 0)
         spans = {}
         for name, slave in self.slaves.items():
-            spans[name] = (position, position + len(slave.outputs))
+            start = dict(size)
             for output in slave.outputs:
-                index[f"{name}.{output.name}"] = position
-                signals[f"{name}.{output.name}"] = output
-                position += 1
+                ref = f"{name}.{output.name}"
+                index[ref], signals[ref] = (output.vector, size[output.vector]), output
+                size[output.vector] += 1
+            spans[name] = {vector: (start[vector], size[vector]) for vector in VECTORS}
         feeds = dict((dst, src) for src, dst in system.connections)
-        constants = []
+        constants = []   # (port number, vector, slot, start value)
         self.ports: list[_Port] = []
         order = gauss_seidel_order(system)
         for name in order:
@@ -159,41 +180,75 @@ class Master:
                 if owner == name and sig not in declared:
                     raise ScenarioError(f"{system.name}: {dst} is not an input of {name} "
                                         f"(inputs: {', '.join(declared)})")
-            gather = []
+            gather: dict[str, list] = {vector: [] for vector in VECTORS}
             for wanted in slave.inputs:
                 ref = f"{name}.{wanted.name}"
+                slots = gather[wanted.vector]
                 if ref in feeds:
                     src = feeds[ref]
                     if src not in index:
                         raise ScenarioError(f"{system.name}: {src} (connected to {ref}) is not an output")
-                    if signals[src].unit != wanted.unit:
-                        raise ScenarioError(f"{system.name}: unit mismatch {src} [{signals[src].unit}] -> "
-                                            f"{ref} [{wanted.unit}]")
-                    gather.append(index[src])
+                    check_connection(system.name, src, signals[src], ref, wanted)
+                    slots.append(index[src][1])
                 else:
-                    gather.append(len(constants))  # resolved below
-                    constants.append((len(self.ports), len(gather) - 1, wanted.start))
+                    slots.append(-1)  # resolved below
+                    constants.append((len(self.ports), wanted.vector, len(slots) - 1, wanted.start))
             every = int(round(slave.step_size / self.macro_step))
             if abs(every * self.macro_step - slave.step_size) > 1e-9 * slave.step_size:
                 raise ScenarioError(f"{system.name}: step {slave.step_size} s of {name} is not a multiple "
                                     f"of the macro step {self.macro_step} s")
-            self.ports.append(_Port(slave, every, np.array(gather, dtype=np.intp), *spans[name]))
-        self.values = np.zeros(position + len(constants))
-        for k, (port_i, slot, start) in enumerate(constants):
-            self.ports[port_i].input_index[slot] = position + k
-            self.values[position + k] = start
-        self._previous = np.empty_like(self.values)
-        # Jacobi: every slave reads the vector as it was at the start of the macro step
-        source = self._previous if system.mode == "jacobi" else self.values
-        self._steppers = [port.slave.stepper(source, port.input_index,
-                                             self.values[port.output_start:port.output_stop])
-                          for port in self.ports]
+            real_start, real_stop = spans[name]["Real"]
+            typed = {vector: (np.array(gather[vector], dtype=np.intp), *spans[name][vector])
+                     for vector in typed_vectors(slave)}
+            self.ports.append(_Port(slave, every, np.array(gather["Real"], dtype=np.intp), real_start, real_stop,
+                                    typed))
+        n_constants = {vector: sum(1 for c in constants if c[1] == vector) for vector in VECTORS}
+        #: vector name -> the master's value vector of that type
+        self.vectors = {vector: np.zeros(size[vector] + n_constants[vector], dtype=DTYPE[vector])
+                        for vector in VECTORS}
+        self.vectors["String"][:] = ""
+        filled = dict(size)
+        for port_i, vector, slot, start in constants:
+            port = self.ports[port_i]
+            into = port.input_index if vector == "Real" else port.typed[vector][0]
+            into[slot] = filled[vector]
+            self.vectors[vector][filled[vector]] = start
+            filled[vector] += 1
+        self.values = self.vectors["Real"]
+        self._previous = {vector: np.empty_like(values) for vector, values in self.vectors.items()}
+        # Jacobi: every slave reads the vectors as they were at the start of the macro step
+        sources = self._previous if system.mode == "jacobi" else self.vectors
+        self._steppers = [self._stepper(port, sources) for port in self.ports]
         missing = [r for r in recorded if r not in index]
         if missing:
             raise ScenarioError(f"{system.name}: cannot record {', '.join(missing)}: not an output")
         self.recorded_signals = [Signal(r, signals[r].unit, signals[r].display_unit, signals[r].description,
-                                        0.0, signals[r].display_factor) for r in recorded]
-        self.record_index = np.array([index[r] for r in recorded], dtype=np.intp)
+                                        0.0, signals[r].display_factor, signals[r].type) for r in recorded]
+        self.record_index = np.array([index[r][1] for r in recorded if index[r][0] == "Real"], dtype=np.intp)
+        #: the other vectors recorded: vector -> positions of the recorded signals in it
+        self.typed_record_index = {vector: np.array([index[r][1] for r in recorded if index[r][0] == vector],
+                                                    dtype=np.intp)
+                                   for vector in VECTORS[1:] if any(index[r][0] == vector for r in recorded)}
+
+    def _stepper(self, port: _Port, sources: dict):
+        """`port`'s slave's step function bound to the master's vectors (`Slave.stepper`)."""
+        outputs = self.vectors["Real"][port.output_start:port.output_stop]
+        if not port.typed:
+            return port.slave.stepper(sources["Real"], port.input_index, outputs)
+        typed = [TypedBinding(vector, sources[vector], input_index, self.vectors[vector][start:stop])
+                 for vector, (input_index, start, stop) in port.typed.items()]
+        return port.slave.stepper(sources["Real"], port.input_index, outputs, typed)
+
+    def _read_outputs(self, port: _Port) -> None:
+        """Put the slave's current outputs into the vectors (generic call: before the loop)."""
+        values = port.slave.get_outputs()
+        if not port.typed:
+            self.values[port.output_start:port.output_stop] = values
+            return
+        next_slot = {"Real": port.output_start, **{v: start for v, (_, start, _) in port.typed.items()}}
+        for signal, value in zip(port.slave.outputs, values):
+            self.vectors[signal.vector][next_slot[signal.vector]] = value
+            next_slot[signal.vector] += 1
 
     def run(self, stop_time: float, recorder: Recorder, start_time: float = 0.0) -> RunOutcome:
         """Step from `start_time` to `stop_time` [s], recording every macro step.
@@ -204,7 +259,7 @@ class Master:
         h = self.macro_step
         grid = start_time + h * np.arange(int(round((stop_time - start_time) / h)) + 1)
         for port in self.ports:
-            self.values[port.output_start:port.output_stop] = port.slave.get_outputs()
+            self._read_outputs(port)
         # Ctrl-C must not land inside an FMU call (a Python FMU would turn it into fmi2Fatal):
         # the handler only asks the loop to stop at the next macro step.
         stop_requested: list = []
@@ -245,8 +300,12 @@ class Master:
         a local name first; the recorder's block is filled in place and written as it fills.
         """
         h = self.macro_step
-        values, previous = self.values, self._previous
+        values, previous = self.values, self._previous["Real"]
         jacobi = self.system.mode == "jacobi"
+        # the other vectors: (vector, its Jacobi copy) for those in use; (vector, indices, rows) recorded
+        typed_copies = [(self.vectors[v], self._previous[v]) for v in VECTORS[1:] if len(self.vectors[v])]
+        typed_rows = [(self.vectors[v], positions, recorder.typed_rows[v])
+                      for v, positions in self.typed_record_index.items()]
         plan = [(port.every, port.every * h, step) for port, step in zip(self.ports, self._steppers)]
         row_index = self.record_index
         pacer, progress = self.pacer, self.progress
@@ -256,6 +315,8 @@ class Master:
         t = grid[0]
         block_time[0] = t
         values.take(row_index, out=row_values[0])
+        for vector, positions, rows in typed_rows:
+            vector.take(positions, out=rows[0])
         fill = 1
         if pacer is not None:
             pacer.start()
@@ -266,6 +327,9 @@ class Master:
                     raise KeyboardInterrupt
                 if jacobi:
                     np.copyto(previous, values)
+                    if typed_copies:
+                        for vector, copy in typed_copies:
+                            np.copyto(copy, vector)
                 for every, step_size, step in plan:
                     if not k % every:
                         step(t, step_size)
@@ -275,6 +339,9 @@ class Master:
                     fill = 0
                 block_time[fill] = t
                 values.take(row_index, out=row_values[fill])
+                if typed_rows:
+                    for vector, positions, rows in typed_rows:
+                        vector.take(positions, out=rows[fill])
                 fill += 1
                 if pacer is not None:
                     pacer.wait_next()

@@ -116,13 +116,11 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
                 slave.terminate()
             except Exception:
                 pass
-    data = recorder.data()
-    refs = [s.name for s in master.recorded_signals]
-    result = RunResult(outcome, data[:, 0], {ref: data[:, i + 1] for i, ref in enumerate(refs)},
-                       {s.name: s for s in master.recorded_signals}, out_dir)
+    time_s = recorder.time()
+    result = RunResult(outcome, time_s, recorder.columns(), {s.name: s for s in master.recorded_signals}, out_dir)
     result.summary = summary_of(system, master, result, stop, slaves, replace, rt_priority)
     write_json(out_dir / "summary.json", result.summary)
-    if plot and data.shape[0] > 1:
+    if plot and time_s.shape[0] > 1:
         result.figures = write_plots(system, result)
     return result
 
@@ -139,6 +137,7 @@ def _set_up_and_run(system: System, slaves: dict, replace: Mapping[str, Slave], 
         slave.setup(0.0, {} if name in replace else system.components[name].parameters)
     master = Master(system, slaves, recorded_references(system), progress=progress,
                     wall_time_limit=wall_time_limit)
+    check_metric_signals(system, master)
     if paced:
         master.pacer = RealTimePacer(master.macro_step)
     recorder = Recorder(out_dir / "results.csv", master.recorded_signals)
@@ -148,6 +147,17 @@ def _set_up_and_run(system: System, slaves: dict, replace: Mapping[str, Slave], 
     finally:
         recorder.close()
     return master, recorder, outcome
+
+
+def check_metric_signals(system: System, master: Master) -> None:
+    """Refuse a metrics section (tracking, estimates, saturation) on a String signal."""
+    types = {s.name: s.type for s in master.recorded_signals}
+    used = [ref for tracked in system.tracking for ref in (tracked.reference, tracked.measured, *tracked.control)]
+    used += [ref for section in system.estimates for ref in section.signals]
+    used += [section.signal for section in system.saturation]
+    for ref in used:
+        if types.get(ref) == "String":
+            raise ScenarioError(f"{system.name}: {ref} is a String; metrics need a numeric signal")
 
 
 def summary_of(system: System, master: Master, result: RunResult, stop: float, slaves: Mapping[str, Slave],
@@ -184,6 +194,8 @@ def summary_of(system: System, master: Master, result: RunResult, stop: float, s
 
 
 def write_plots(system: System, result: RunResult) -> list[Path]:
+    """The tracking figures, the scenario's ``[[plots]]`` and, without either, one figure
+    of every recorded signal; String signals have no numbers to plot and are left out."""
     figures = []
     t = result.time
     for tracked in system.tracking:
@@ -194,12 +206,16 @@ def write_plots(system: System, result: RunResult) -> list[Path]:
             (ref, plots.display(ref, result.signals[tracked.reference])),
             (meas, plots.display(meas, result.signals[tracked.measured])), controls))
     for spec in system.plots:
-        series = [(result.units[r], plots.display(result.units[r], result.signals[r])) for r in spec["signals"]]
-        figures.append(plots.signals_figure(result.out_dir / spec.get("file", "signals.png"),
-                                            spec.get("title", system.name), t, series))
+        series = [(result.units[r], plots.display(result.units[r], result.signals[r])) for r in spec["signals"]
+                  if result.units[r].plottable]
+        if series:
+            figures.append(plots.signals_figure(result.out_dir / spec.get("file", "signals.png"),
+                                                spec.get("title", system.name), t, series))
     if not figures:
-        series = [(result.units[r], plots.display(result.units[r], result.signals[r])) for r in result.signals]
-        figures.append(plots.signals_figure(result.out_dir / "signals.png", system.name, t, series))
+        series = [(result.units[r], plots.display(result.units[r], result.signals[r])) for r in result.signals
+                  if result.units[r].plottable]
+        if series:
+            figures.append(plots.signals_figure(result.out_dir / "signals.png", system.name, t, series))
     return figures
 
 

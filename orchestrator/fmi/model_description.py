@@ -1,7 +1,9 @@
 """What an FMU declares, read from its ``modelDescription.xml``: the one reader the master's
 FMU slave, the HIL schema and the sweep use.
 
-- `signal_of`: the `Signal` of a Real variable (unit, display unit and factor, start);
+- `signal_of`: the `Signal` of a variable of any type (Real: unit, display unit and factor;
+  every type: its start value, of its type);
+- `typed_value`: a parameter or start value checked and converted to a variable's type;
 - `FmuDescription`: one FMU file, with its variables by name, its parameters, the
   parameters that name a data file the FMU reads (`file_parameters`) and the digest of
   what it computes (`content_digest`).
@@ -26,10 +28,61 @@ class ModelDescriptionError(ValueError):
     """An FMU declares something the master cannot use; the message names it."""
 
 
+#: the start value a variable without one gets, per FMI type
+DEFAULT_START = {"Real": 0.0, "Integer": 0, "Enumeration": 0, "Boolean": False, "String": ""}
+
+
+def _start_of(variable):
+    text = variable.start
+    if variable.type == "String":
+        return text or ""
+    if text in (None, ""):
+        return DEFAULT_START[variable.type]
+    if variable.type == "Real":
+        return float(text)
+    if variable.type == "Boolean":
+        return text in ("true", "1")
+    return int(text)
+
+
+def enumeration_items(variable) -> dict[str, int]:
+    """Item name -> value of an Enumeration variable's declared type (empty if none)."""
+    declared = getattr(variable, "declaredType", None)
+    return {item.name: int(item.value) for item in getattr(declared, "items", None) or []}
+
+
+def typed_value(variable, value):
+    """`value` as a value of `variable`'s FMI type (float, int, bool or str), or ValueError
+    naming the variable: an Integer takes integral numbers, an Enumeration also an item
+    name, a Boolean true/false (or 0/1), a String any text; a Real any number (true/false
+    give 1/0, for flags declared as Reals)."""
+    kind, name = variable.type, variable.name
+    if kind == "Real" and isinstance(value, (int, float)):
+        return float(value)
+    if kind in ("Integer", "Enumeration"):
+        items = enumeration_items(variable) if kind == "Enumeration" else {}
+        if isinstance(value, str) and value in items:
+            return items[value]
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and float(value).is_integer():
+            number = int(value)
+            if -2**31 <= number < 2**31 and (not items or number in items.values()):
+                return number
+    if kind == "Boolean" and (isinstance(value, bool) or (isinstance(value, int) and value in (0, 1))):
+        return bool(value)
+    if kind == "String" and isinstance(value, str):
+        return value
+    expected = {"Real": "a number", "Integer": "an integer (32 bit)", "Boolean": "true or false",
+                "String": "a text", "Enumeration": "one of " + ", ".join(
+                    f"{n} ({v})" for n, v in enumeration_items(variable).items())}[kind]
+    raise ValueError(f"{name} is {kind}: value {value!r} is not {expected}")
+
+
 def signal_of(model_description, variable) -> Signal:
-    """`Signal` description of an fmpy `ScalarVariable` (Real), display factor from its
-    unit's ``<DisplayUnit>``."""
-    start = float(variable.start) if variable.start not in (None, "") else 0.0
+    """`Signal` description of an fmpy `ScalarVariable` of any type; a Real's display factor
+    comes from its unit's ``<DisplayUnit>``, every other type is dimensionless (``1``)."""
+    start = _start_of(variable)
+    if variable.type != "Real":
+        return Signal(variable.name, "1", "", variable.description or "", start, 1.0, variable.type)
     unit, display, factor = variable.unit or "1", variable.displayUnit or "", 1.0
     if display and display != unit:
         for definition in model_description.unitDefinitions:

@@ -1,0 +1,45 @@
+/* FeedThrough: one input and one output of every FMI type. At each step (and at the end
+ * of initialisation) the outputs take the inputs set before:
+ *   real_out = gain * real_in          int_out = int_in + offset
+ *   bool_out = bool_in xor invert      string_out = prefix + string_in
+ *   sign     = sign of real_in (Enumeration: -1, 0, 1)    steps = steps taken */
+#define N_REALS 3
+#define N_INTEGERS 5
+#define N_BOOLEANS 3
+#define N_STRINGS 3
+#define REAL_CAUSALITY "iop"      /* real_in, real_out, gain */
+#define INTEGER_CAUSALITY "iopoo" /* int_in, int_out, offset, sign, steps */
+#define BOOLEAN_CAUSALITY "iop"   /* bool_in, bool_out, invert */
+#define STRING_CAUSALITY "iop"    /* string_in, string_out, prefix */
+#include "fmu_skeleton.h"
+
+enum { IN, OUT, PARAMETER, SIGN, STEPS };
+
+static void model_start(Model *m) {
+    m->r[PARAMETER] = 1.0;
+    m->i[PARAMETER] = 0;
+    m->b[PARAMETER] = fmi2False;
+    strcpy(m->s[PARAMETER], "got ");
+}
+
+static void model_outputs(Model *m) {
+    m->r[OUT] = m->r[PARAMETER] * m->r[IN];
+    m->i[OUT] = m->i[IN] + m->i[PARAMETER];
+    m->i[SIGN] = (m->r[IN] > 0) - (m->r[IN] < 0);
+    m->i[STEPS] = (fmi2Integer)m->steps;
+    m->b[OUT] = (m->b[IN] != 0) != (m->b[PARAMETER] != 0);
+    size_t n_prefix = strlen(m->s[PARAMETER]), n_in = strlen(m->s[IN]);
+    if (n_prefix + n_in >= STRING_CAPACITY) n_in = STRING_CAPACITY - 1 - n_prefix; /* model_step refuses it */
+    memcpy(m->s[OUT], m->s[PARAMETER], n_prefix);
+    memcpy(m->s[OUT] + n_prefix, m->s[IN], n_in);
+    m->s[OUT][n_prefix + n_in] = '\0';
+}
+
+static int model_step(Model *m, double t, double h) {
+    (void)t; (void)h;
+    if (strlen(m->s[PARAMETER]) + strlen(m->s[IN]) >= STRING_CAPACITY) {
+        log_error(m, "prefix + string_in is longer than %d bytes", STRING_CAPACITY - 1);
+        return 1;
+    }
+    return 0;
+}
