@@ -29,6 +29,8 @@ def run(args) -> int:
     print(f"{'signal':<{width}}  max |ours - libcosim|   relative")
     for ref, entry in report["signals"].items():
         print(f"{ref:<{width}}  {entry['max_abs']:.3e}           {entry['max_relative']:.3e}")
+    for ref, reason in report.get("skipped", {}).items():
+        print(f"{ref:<{width}}  not compared: {reason}")
     print(f"steps = {report['steps']}")
     print(f"max_relative_deviation = {report['max_relative_deviation']:.3e}")
     return 0

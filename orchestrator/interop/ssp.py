@@ -1,8 +1,11 @@
 """SSP 1.0 system files: write a scenario as an ``.ssp`` archive, read one back as a `System`.
 
 An exported archive holds ``SystemStructure.ssd`` (version 1.0: components, connectors
-with units, connections, inline parameter bindings per component, the default
-experiment) and the FMUs under ``resources/``. What SSP 1.0 cannot express (each
+of every FMI type (Real with its unit, Integer, Boolean, String; an Enumeration connector
+names no type, which SSP leaves to the FMU's variable: OSP libcosim's SSP parser refuses
+``ssc:Enumeration``, and the item list is the FMU's own), connections (none for a system without any), inline
+parameter bindings per component, the default experiment) and the FMUs under
+``resources/``. What SSP 1.0 cannot express (each
 component's communication step, the master mode and Gauss-Seidel order, tracked signals,
 metrics sections, figures) travels in an annotation of type ``org.pam-cosim.scenario``
 (JSON); another tool ignores it, our master reads it back, so a scenario and its export
@@ -22,6 +25,7 @@ from fmpy import read_model_description
 
 from orchestrator.cosim.system import Component, EstimateMetrics, SaturationMetrics, ScenarioError, System, Tracked
 from orchestrator.fmi.archive import check_archive
+from orchestrator.fmi.model_description import enumeration_items, typed_value
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -44,7 +48,7 @@ def _q(ns, tag):
     return f"{{{ns}}}{tag}"
 
 
-def _value_text(kind: str, value) -> str:
+def _value_text(kind: str, value, variable=None) -> str:
     if kind == "Real":
         number = float(value)
         if math.isinf(number):  # xs:double spells infinity INF (Python's float() reads it back)
@@ -54,7 +58,19 @@ def _value_text(kind: str, value) -> str:
         return str(int(value))
     if kind == "Boolean":
         return "true" if value else "false"
+    if kind == "Enumeration":  # ssv:Enumeration holds the item name
+        items = enumeration_items(variable)
+        if isinstance(value, str) and value in items:
+            return value
+        names = [name for name, number in items.items() if number == typed_value(variable, value)]
+        return names[0]
     return str(value)
+
+
+def _parameter_value(kind: str, text: str):
+    """The value of an ``ssv:<kind value=text>`` (an Enumeration stays its item name)."""
+    return {"Real": float, "Integer": int, "Boolean": lambda x: x in ("true", "1"), "String": str,
+            "Enumeration": str}[kind](text)
 
 
 def build_ssd(system: System, fmu_paths: dict) -> ET.Element:
@@ -83,16 +99,18 @@ def build_ssd(system: System, fmu_paths: dict) -> ET.Element:
         annotation["steps"][name] = component.step
         element = ET.SubElement(elements, _q(SSD, "Component"), name=name,
                                 type="application/x-fmu-sharedlibrary", source=f"resources/{component.fmu}.fmu")
-        connectors = ET.SubElement(element, _q(SSD, "Connectors"))
         wanted = needed[name] | set(component.record)
-        for variable in md.modelVariables:
-            if variable.causality in ("input", "output") and variable.type == "Real" and variable.name in wanted:
-                connector = ET.SubElement(connectors, _q(SSD, "Connector"), name=variable.name,
-                                          kind=variable.causality)
-                attributes = {"unit": variable.unit} if variable.unit else {}
-                ET.SubElement(connector, _q(SSC, "Real"), attributes)
-                if variable.unit:
-                    used_units.add(variable.unit)
+        exchanged = [v for v in md.modelVariables if v.causality in ("input", "output") and v.name in wanted]
+        # SSP 1.0: <Connectors> needs at least one connector
+        connectors = ET.SubElement(element, _q(SSD, "Connectors")) if exchanged else None
+        for variable in exchanged:
+            connector = ET.SubElement(connectors, _q(SSD, "Connector"), name=variable.name, kind=variable.causality)
+            attributes = {}
+            if variable.type == "Real" and variable.unit:
+                attributes["unit"] = variable.unit
+                used_units.add(variable.unit)
+            if variable.type != "Enumeration":  # its type is the FMU variable's (see above)
+                ET.SubElement(connector, _q(SSC, variable.type), attributes)
         if component.parameters:
             bindings = ET.SubElement(element, _q(SSD, "ParameterBindings"))
             binding = ET.SubElement(bindings, _q(SSD, "ParameterBinding"))
@@ -104,8 +122,13 @@ def build_ssd(system: System, fmu_paths: dict) -> ET.Element:
                     raise ScenarioError(f"{system.name}: {name}: unknown parameter {pname!r} of {component.fmu}")
                 kind = variables[pname].type
                 parameter = ET.SubElement(parameters, _q(SSV, "Parameter"), name=pname)
-                ET.SubElement(parameter, _q(SSV, kind), value=_value_text(kind, value))
-    connections = ET.SubElement(ssd_system, _q(SSD, "Connections"))
+                try:
+                    text = _value_text(kind, value, variables[pname])
+                except (ValueError, IndexError):
+                    raise ScenarioError(f"{system.name}: {name}.{pname}: {value!r} is not a valid {kind}") from None
+                ET.SubElement(parameter, _q(SSV, kind), value=text)
+    # SSP 1.0: <Connections> needs at least one connection, so a system without any has none
+    connections = ET.SubElement(ssd_system, _q(SSD, "Connections")) if system.connections else None
     for src, dst in system.connections:
         (s_owner, s_signal), (d_owner, d_signal) = system.signal_owner(src), system.signal_owner(dst)
         ET.SubElement(connections, _q(SSD, "Connection"), startElement=s_owner, startConnector=s_signal,
@@ -180,8 +203,10 @@ def read_ssp(path: Path, extract_to: Path | None = None) -> System:
         for parameter in element.iter(_q(SSV, "Parameter")):
             typed = parameter[0]
             kind, text = typed.tag.split("}")[1], typed.get("value")
-            parameters[parameter.get("name")] = {
-                "Real": float, "Integer": int, "Boolean": lambda x: x == "true", "String": str}[kind](text)
+            if kind not in ("Real", "Integer", "Boolean", "String", "Enumeration"):
+                raise ScenarioError(f"{path}: component {name}: parameter {parameter.get('name')} is "
+                                    f"{kind}, which the master cannot set")
+            parameters[parameter.get("name")] = _parameter_value(kind, text)
         step = extra.get("steps", {}).get(name)
         if step is None:
             raise ScenarioError(f"{path}: no communication step for {name} (no pam-cosim annotation); "
@@ -189,7 +214,8 @@ def read_ssp(path: Path, extract_to: Path | None = None) -> System:
         record = extra.get("record", {}).get(name, [])
         components[name] = Component(name, str(fmu), float(step), parameters, list(record))
     connections = []
-    for c in ssd_system.find(_q(SSD, "Connections")) or []:
+    found = ssd_system.find(_q(SSD, "Connections"))
+    for c in (found if found is not None else []):
         connections.append((f"{c.get('startElement')}.{c.get('startConnector')}",
                             f"{c.get('endElement')}.{c.get('endConnector')}"))
     tracking = [Tracked(t["name"], t["reference"], t["measured"], t["control"], t["after"], t["group"],

@@ -1,13 +1,14 @@
 /* Counter: an Integer output that counts the steps taken, `increment` per step while
- * `enabled`; a Boolean output says whether the count is odd. No Reals. */
+ * `enabled`; a Boolean output says whether the count is odd, a String output spells the
+ * count ("count 3"). No Reals. */
 #define N_REALS 0
 #define N_INTEGERS 2
 #define N_BOOLEANS 2
-#define N_STRINGS 0
+#define N_STRINGS 1
 #define REAL_CAUSALITY ""
 #define INTEGER_CAUSALITY "op"   /* count, increment */
 #define BOOLEAN_CAUSALITY "op"   /* odd, enabled */
-#define STRING_CAUSALITY ""
+#define STRING_CAUSALITY "o"    /* text */
 #include "fmu_skeleton.h"
 
 enum { COUNT, INCREMENT };
@@ -20,7 +21,10 @@ static void model_start(Model *m) {
     m->b[ENABLED] = fmi2True;
 }
 
-static void model_outputs(Model *m) { m->b[ODD] = (m->i[COUNT] % 2 != 0) ? fmi2True : fmi2False; }
+static void model_outputs(Model *m) {
+    m->b[ODD] = (m->i[COUNT] % 2 != 0) ? fmi2True : fmi2False;
+    snprintf(m->s[0], STRING_CAPACITY, "count %d", (int)m->i[COUNT]);
+}
 
 static int model_step(Model *m, double t, double h) {
     (void)t; (void)h;
