@@ -42,9 +42,10 @@ static void log_error(Model *m, const char *format, ...) {
     va_start(args, format);
     vsnprintf(text, sizeof text, format, args);
     va_end(args);
+    /* the text is the message itself (no format arguments: importers such as fmpy print the
+     * message they get as it is), so the messages of these FMUs contain no per cent sign */
     if (m->callbacks.logger)
-        m->callbacks.logger(m->callbacks.componentEnvironment, m->instance_name, fmi2Error, "logStatusError",
-                            "%s", text);
+        m->callbacks.logger(m->callbacks.componentEnvironment, m->instance_name, fmi2Error, "logStatusError", text);
 }
 
 static void model_start(Model *m);
@@ -67,7 +68,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     if (type != fmi2CoSimulation || !guid || strcmp(guid, MODEL_GUID) != 0) {
         if (callbacks->logger)
             callbacks->logger(callbacks->componentEnvironment, name, fmi2Error, "logStatusError",
-                              "wrong FMU type or GUID %s (expected %s)", guid ? guid : "(none)", MODEL_GUID);
+                              "wrong FMU type or GUID (expected " MODEL_GUID ")");
         return NULL;
     }
     Model *m = calloc(1, sizeof(Model));
