@@ -177,3 +177,37 @@ def test_a_single_fmu_system_exports_a_valid_ssp_and_cross_checks(c_fmu_dir, tmp
     report = crosscheck(load_scenario(str(scenario)), c_fmu_dir)
     assert sorted(report["signals"]) == ["counter.count", "counter.odd", "counter.text"]  # every output
     assert report["max_relative_deviation"] == 0.0 and report["steps"] == 5
+
+
+@pytest.mark.parametrize("mode, ft_step", [("gauss-seidel", 0.1), ("jacobi", 0.1), ("gauss-seidel", 0.05)])
+def test_converted_connections_deliver_the_converted_value_when_a_direct_one_would(c_fmu_dir, tmp_path, mode,
+                                                                                    ft_step):
+    system = parse_system({"stop_time": 1.0, "mode": mode, "components": {
+        "counter": {"fmu": "Counter", "step": 0.1, "parameters": {"increment": 3}},
+        "ft": {"fmu": "FeedThrough", "step": ft_step, "record": ["ratio_out", "int_out", "bool_out"]}},
+        "connections": [["counter.count", "ft.ratio_in", "convert"], ["counter.odd", "ft.int_in", "convert"],
+                        ["counter.count", "ft.bool_in", "convert"]]}, "converted")
+    result = run_system(system, tmp_path, c_fmu_dir, plot=False)
+    assert result.completed, result.summary["status"]
+    n = round(1.0 / ft_step)
+    every = round(0.1 / ft_step)
+    # the count FeedThrough's step from macro step j reads (as in the direct connections above)
+    fed = INCREMENT * ((np.arange(n) + every - 1) // every)
+    assert list(result.signals["ft.ratio_out"]) == [0.0] + list(fed / 2)
+    assert list(result.signals["ft.int_out"]) == [0] + list(fed % 2)
+    assert list(result.signals["ft.bool_out"]) == [False] + list(fed != 0)
+
+
+@pytest.mark.parametrize("connection, message", [
+    (["counter.count", "ft.ratio_in"], r"an Integer output cannot feed a Real input unless the connection asks "
+                                       r"for it: \[from, to, \"convert\"\]"),
+    (["counter.count", "ft.real_in", "convert"], r"unit mismatch counter.count \[1\] -> ft.real_in \[V\]"),
+    (["counter.text", "ft.int_in", "convert"], r"no conversion from String to Integer"),
+    (["counter.count", "ft.int_in", "convert"], r"both are Integer, nothing to convert"),
+])
+def test_conversions_are_checked(c_fmu_dir, tmp_path, connection, message):
+    system = parse_system({"stop_time": 0.2, "components": {
+        "counter": {"fmu": "Counter", "step": 0.1}, "ft": {"fmu": "FeedThrough", "step": 0.1}},
+        "connections": [connection]}, "conversion")
+    with pytest.raises(ScenarioError, match=message):
+        run_system(system, tmp_path, c_fmu_dir, plot=False)

@@ -31,7 +31,11 @@ object). In Jacobi mode the inputs are gathered from copies of the vectors taken
 start of the macro step.
 
 A connection joins an output and an input of the same FMI type (and, for Reals, the same
-unit); anything else is refused when the master is built, naming both ends.
+unit); anything else is refused when the master is built, naming both ends, unless the
+scenario asks for a conversion (`CONVERSIONS`). A converted input reads a slot of its own
+type's vector, which the master fills from the output right after the producing slave's
+step (and before the first step), so it sees the value exactly when a direct connection
+would, in both modes and multi-rate.
 """
 from __future__ import annotations
 
@@ -99,17 +103,34 @@ class _Port:
     output_stop: int
     #: the other vectors it uses: vector -> (input indices, output start, output stop)
     typed: dict = field(default_factory=dict)
+    name: str = ""             # component name in the system
+
+
+#: (output type, input type) -> the conversion a ``"convert"`` connection applies
+CONVERSIONS = {("Integer", "Real"): float, ("Enumeration", "Real"): float, ("Boolean", "Real"): lambda v: float(v != 0),
+               ("Boolean", "Integer"): lambda v: int(v != 0), ("Integer", "Boolean"): lambda v: int(v != 0)}
 
 
 def _an(word: str) -> str:
     return f"{'an' if word[0] in 'AEIOU' else 'a'} {word}"
 
 
-def check_connection(system_name: str, src: str, output: Signal, dst: str, wanted: Signal) -> None:
-    """Refuse a connection whose ends differ in FMI type, or (Reals) in unit."""
-    if output.type != wanted.type:
+def check_connection(system_name: str, src: str, output: Signal, dst: str, wanted: Signal,
+                     convert: bool = False) -> None:
+    """Refuse a connection whose ends differ in FMI type (unless `convert` and the pair is
+    in `CONVERSIONS`), or in unit (an Integer, Boolean or Enumeration is dimensionless)."""
+    pair = (output.type, wanted.type)
+    if convert and output.type == wanted.type:
+        raise ScenarioError(f"{system_name}: {src} -> {dst}: both are {output.type}, nothing to convert "
+                            "(drop \"convert\")")
+    if convert and pair not in CONVERSIONS:
+        known = ", ".join(f"{a} -> {b}" for a, b in CONVERSIONS)
+        raise ScenarioError(f"{system_name}: {src} [{output.type}] -> {dst} [{wanted.type}]: no conversion "
+                            f"from {output.type} to {wanted.type} (conversions: {known})")
+    if output.type != wanted.type and not convert:
+        hint = " unless the connection asks for it: [from, to, \"convert\"]" if pair in CONVERSIONS else ""
         raise ScenarioError(f"{system_name}: type mismatch {src} [{output.type}] -> {dst} [{wanted.type}]: "
-                            f"{_an(output.type)} output cannot feed {_an(wanted.type)} input")
+                            f"{_an(output.type)} output cannot feed {_an(wanted.type)} input{hint}")
     if output.unit != wanted.unit:
         raise ScenarioError(f"{system_name}: unit mismatch {src} [{output.unit}] -> {dst} [{wanted.unit}]")
 
@@ -170,6 +191,8 @@ class Master:
             spans[name] = {vector: (start[vector], size[vector]) for vector in VECTORS}
         feeds = dict((dst, src) for src, dst in system.connections)
         constants = []   # (port number, vector, slot, start value)
+        conversions = []  # (producer, (vector, position) of the output, constants entry number, function)
+        converted = set(system.converted)
         self.ports: list[_Port] = []
         order = gauss_seidel_order(system)
         for name in order:
@@ -188,7 +211,13 @@ class Master:
                     src = feeds[ref]
                     if src not in index:
                         raise ScenarioError(f"{system.name}: {src} (connected to {ref}) is not an output")
-                    check_connection(system.name, src, signals[src], ref, wanted)
+                    check_connection(system.name, src, signals[src], ref, wanted, ref in converted)
+                    if ref in converted:  # a slot of the input's own type, filled by the master
+                        slots.append(-1)
+                        conversions.append((system.signal_owner(src)[0], index[src], len(constants),
+                                            CONVERSIONS[(signals[src].type, wanted.type)]))
+                        constants.append((len(self.ports), wanted.vector, len(slots) - 1, wanted.start))
+                        continue
                     slots.append(index[src][1])
                 else:
                     slots.append(-1)  # resolved below
@@ -201,19 +230,25 @@ class Master:
             typed = {vector: (np.array(gather[vector], dtype=np.intp), *spans[name][vector])
                      for vector in typed_vectors(slave)}
             self.ports.append(_Port(slave, every, np.array(gather["Real"], dtype=np.intp), real_start, real_stop,
-                                    typed))
+                                    typed, name))
         n_constants = {vector: sum(1 for c in constants if c[1] == vector) for vector in VECTORS}
         #: vector name -> the master's value vector of that type
         self.vectors = {vector: np.zeros(size[vector] + n_constants[vector], dtype=DTYPE[vector])
                         for vector in VECTORS}
         self.vectors["String"][:] = ""
         filled = dict(size)
+        constant_at = []
         for port_i, vector, slot, start in constants:
             port = self.ports[port_i]
             into = port.input_index if vector == "Real" else port.typed[vector][0]
             into[slot] = filled[vector]
             self.vectors[vector][filled[vector]] = start
+            constant_at.append((vector, filled[vector]))
             filled[vector] += 1
+        #: producer name -> its conversions: (output vector, position, input vector, slot, function)
+        self.conversions: dict[str, list] = {}
+        for producer, (src_vector, src_position), k, function in conversions:
+            self.conversions.setdefault(producer, []).append((src_vector, src_position, *constant_at[k], function))
         self.values = self.vectors["Real"]
         self._previous = {vector: np.empty_like(values) for vector, values in self.vectors.items()}
         # Jacobi: every slave reads the vectors as they were at the start of the macro step
@@ -231,13 +266,37 @@ class Master:
                                    for vector in VECTORS[1:] if any(index[r][0] == vector for r in recorded)}
 
     def _stepper(self, port: _Port, sources: dict):
-        """`port`'s slave's step function bound to the master's vectors (`Slave.stepper`)."""
+        """`port`'s slave's step function bound to the master's vectors (`Slave.stepper`),
+        followed by the conversions of its outputs, if any."""
         outputs = self.vectors["Real"][port.output_start:port.output_stop]
         if not port.typed:
-            return port.slave.stepper(sources["Real"], port.input_index, outputs)
-        typed = [TypedBinding(vector, sources[vector], input_index, self.vectors[vector][start:stop])
-                 for vector, (input_index, start, stop) in port.typed.items()]
-        return port.slave.stepper(sources["Real"], port.input_index, outputs, typed)
+            step = port.slave.stepper(sources["Real"], port.input_index, outputs)
+        else:
+            typed = [TypedBinding(vector, sources[vector], input_index, self.vectors[vector][start:stop])
+                     for vector, (input_index, start, stop) in port.typed.items()]
+            step = port.slave.stepper(sources["Real"], port.input_index, outputs, typed)
+        convert = self._converter(port.name)
+        if convert is None:
+            return step
+
+        def step_and_convert(t: float, h: float) -> None:
+            step(t, h)
+            convert()
+
+        return step_and_convert
+
+    def _converter(self, producer: str):
+        """A function that fills the converted inputs fed by `producer` (None: it feeds none)."""
+        entries = [(self.vectors[sv], sp, self.vectors[dv], ds, f) for sv, sp, dv, ds, f in
+                   self.conversions.get(producer, ())]
+        if not entries:
+            return None
+
+        def convert() -> None:
+            for source, position, target, slot, function in entries:
+                target[slot] = function(source[position])
+
+        return convert
 
     def _read_outputs(self, port: _Port) -> None:
         """Put the slave's current outputs into the vectors (generic call: before the loop)."""
@@ -260,6 +319,8 @@ class Master:
         grid = start_time + h * np.arange(int(round((stop_time - start_time) / h)) + 1)
         for port in self.ports:
             self._read_outputs(port)
+        for producer in self.conversions:
+            self._converter(producer)()
         # Ctrl-C must not land inside an FMU call (a Python FMU would turn it into fmi2Fatal):
         # the handler only asks the loop to stop at the next macro step.
         stop_requested: list = []

@@ -20,7 +20,8 @@ A scenario is a TOML file (``orchestrator/scenarios/<name>.toml``), declarative 
     ...
 
     connections = [ ["reference", "controller.reference_angle"],
-                    ["plant.joint_angle", "controller.measured_angle"] ]
+                    ["plant.joint_angle", "controller.measured_angle"],
+                    ["counter.count", "logger.samples", "convert"] ]   # e.g. Integer -> Real
 
     [tracking.link1]            # metrics in summary.json (and the tracking plot)
     reference = "reference"
@@ -56,6 +57,11 @@ in the signals' display units (those of results.csv); the definitions are in
 
 A source is an ordinary component (FMU ``SignalSource``), so a system is complete as an
 SSP file; ``reference`` names its output (``reference.angle`` for a ``deg`` source).
+
+A connection joins an output and an input of the same FMI type (Real, Integer, Boolean,
+String, Enumeration) and, for Reals, the same unit. A third element ``"convert"`` asks for
+a type conversion, checked by the master: Integer, Enumeration or Boolean (1/0) into a
+dimensionless Real, Boolean into Integer (1/0), Integer into Boolean (true if not 0).
 
 `parse_system` checks everything that can be checked without FMUs; the master checks the
 signal names and units against each FMU's model description.
@@ -138,6 +144,7 @@ class System:
     path: Path | None = None
     estimates: list = field(default_factory=list)   # EstimateMetrics
     saturation: list = field(default_factory=list)  # SaturationMetrics
+    converted: list = field(default_factory=list)   # inputs ("inst.signal") fed through a type conversion
 
     def canonical(self, ref: str) -> str:
         """"inst.signal" for a component signal or a source name."""
@@ -222,11 +229,15 @@ def parse_system(data: Mapping, name: str, path: Path | None = None) -> System:
             settings["file"] = str((path.parent / str(settings["file"])).resolve())
         components[sname] = Component(sname, SOURCE_FMU, step, settings)
         sources[sname] = SOURCE_OUTPUT[unit]
-    connections = []
+    connections, converted = [], []
     for item in data.get("connections", []):
-        if not (isinstance(item, list) and len(item) == 2 and all(isinstance(x, str) for x in item)):
-            raise ScenarioError(f"{where}: a connection must be [\"from\", \"to\"], got {item!r}")
+        if not (isinstance(item, list) and all(isinstance(x, str) for x in item)
+                and (len(item) == 2 or (len(item) == 3 and item[2] == "convert"))):
+            raise ScenarioError(f"{where}: a connection must be [\"from\", \"to\"] or [\"from\", \"to\", "
+                                f"\"convert\"], got {item!r}")
         connections.append((item[0], item[1]))
+        if len(item) == 3:
+            converted.append(item[1])
     plots = [dict(p) for p in data.get("plots", [])]
     order = list(data.get("order", []))
     tracking = []
@@ -242,7 +253,7 @@ def parse_system(data: Mapping, name: str, path: Path | None = None) -> System:
                     connections, order, tracking, plots, path,
                     [_estimate_section(n, t, f"{where}: estimates.{n}") for n, t in data.get("estimates", {}).items()],
                     [_saturation_section(n, t, f"{where}: saturation.{n}")
-                     for n, t in data.get("saturation", {}).items()])
+                     for n, t in data.get("saturation", {}).items()], converted)
     _canonicalise(system)
     return system
 
@@ -306,6 +317,7 @@ def _canonicalise(system: System) -> None:
     """Check every signal reference and rewrite source names as "source.output"."""
     c = system.canonical
     system.connections = [(c(src), c(dst)) for src, dst in system.connections]
+    system.converted = [c(dst) for dst in system.converted]
     targets = set()
     for src, dst in system.connections:
         if dst.partition(".")[0] in system.sources:

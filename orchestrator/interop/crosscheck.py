@@ -94,6 +94,9 @@ def comparable_system(system: System, fmu_dir: Path) -> tuple[System, list[str]]
         variable = descriptions[owner].variables.get(signal)
         return variable.type if variable is not None else None
 
+    if system.converted:
+        raise ScenarioError(f"{system.name}: {', '.join(system.converted)} convert a type; libcosim connects "
+                            "only variables of one type, so the systems would not be the same")
     for src, dst in system.connections:
         if type_of(src) == "Enumeration" or type_of(dst) == "Enumeration":
             raise ScenarioError(f"{system.name}: {src} -> {dst} connects Enumerations, which libcosim ignores "

@@ -7,7 +7,7 @@ names no type, which SSP leaves to the FMU's variable: OSP libcosim's SSP parser
 parameter bindings per component, the default experiment) and the FMUs under
 ``resources/``. What SSP 1.0 cannot express (each
 component's communication step, the master mode and Gauss-Seidel order, tracked signals,
-metrics sections, figures) travels in an annotation of type ``org.pam-cosim.scenario``
+metrics sections, figures, the connections that convert a type) travels in an annotation of type ``org.pam-cosim.scenario``
 (JSON); another tool ignores it, our master reads it back, so a scenario and its export
 give identical results.
 """
@@ -91,7 +91,7 @@ def build_ssd(system: System, fmu_paths: dict) -> ET.Element:
                   "estimates": [vars(e) | {"reference": list(e.reference) if e.reference else None}
                                 for e in system.estimates],
                   "saturation": [vars(s) for s in system.saturation],
-                  "plots": system.plots, "description": system.description,
+                  "plots": system.plots, "description": system.description, "converted": system.converted,
                   "record": {n: c.record for n, c in system.components.items()}}
     for name, component in system.components.items():
         md = read_model_description(str(fmu_paths[component.fmu]))
@@ -227,7 +227,7 @@ def read_ssp(path: Path, extract_to: Path | None = None) -> System:
     saturation = [SaturationMetrics(**s) for s in extra.get("saturation", [])]
     return System(root.get("name"), extra.get("description", ""), stop_time, extra.get("mode", "gauss-seidel"),
                   components, dict(extra.get("sources", {})), connections, list(extra.get("order", [])), tracking,
-                  list(extra.get("plots", [])), path, estimates, saturation)
+                  list(extra.get("plots", [])), path, estimates, saturation, list(extra.get("converted", [])))
 
 
 def remove_extraction(system: System) -> None:

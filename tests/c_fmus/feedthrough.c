@@ -1,19 +1,20 @@
 /* FeedThrough: one input and one output of every FMI type. At each step (and at the end
  * of initialisation) the outputs take the inputs set before:
- *   real_out = gain * real_in          int_out = int_in + offset
+ *   real_out = gain * real_in          ratio_out = ratio_in / 2     int_out = int_in + offset
  *   bool_out = bool_in xor invert      string_out = prefix + string_in
  *   sign     = sign of real_in (Enumeration: -1, 0, 1)    steps = steps taken */
-#define N_REALS 3
+#define N_REALS 5
 #define N_INTEGERS 5
 #define N_BOOLEANS 3
 #define N_STRINGS 3
-#define REAL_CAUSALITY "iop"      /* real_in, real_out, gain */
+#define REAL_CAUSALITY "iopio"    /* real_in, real_out, gain, ratio_in, ratio_out */
 #define INTEGER_CAUSALITY "iopoo" /* int_in, int_out, offset, sign, steps */
 #define BOOLEAN_CAUSALITY "iop"   /* bool_in, bool_out, invert */
 #define STRING_CAUSALITY "iop"    /* string_in, string_out, prefix */
 #include "fmu_skeleton.h"
 
 enum { IN, OUT, PARAMETER, SIGN, STEPS };
+enum { RATIO_IN = 3, RATIO_OUT = 4 };
 
 static void model_start(Model *m) {
     m->r[PARAMETER] = 1.0;
@@ -24,6 +25,7 @@ static void model_start(Model *m) {
 
 static void model_outputs(Model *m) {
     m->r[OUT] = m->r[PARAMETER] * m->r[IN];
+    m->r[RATIO_OUT] = m->r[RATIO_IN] / 2;
     m->i[OUT] = m->i[IN] + m->i[PARAMETER];
     m->i[SIGN] = (m->r[IN] > 0) - (m->r[IN] < 0);
     m->i[STEPS] = (fmi2Integer)m->steps;

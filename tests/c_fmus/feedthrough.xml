@@ -21,6 +21,10 @@
       description="gain * real_in"><Real unit="V"/></ScalarVariable>
     <ScalarVariable name="gain" valueReference="2" causality="parameter" variability="fixed"
       description="factor on real_in"><Real start="1"/></ScalarVariable>
+    <ScalarVariable name="ratio_in" valueReference="3" causality="input" variability="continuous"
+      description="dimensionless Real input"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="ratio_out" valueReference="4" causality="output" variability="continuous"
+      description="ratio_in / 2"><Real/></ScalarVariable>
     <ScalarVariable name="int_in" valueReference="0" causality="input" variability="discrete"
       description="Integer input"><Integer start="0"/></ScalarVariable>
     <ScalarVariable name="int_out" valueReference="1" causality="output" variability="discrete"
@@ -46,8 +50,9 @@
   </ModelVariables>
   <ModelStructure>
     <Outputs>
-      <Unknown index="2" dependencies="1"/><Unknown index="5" dependencies="4"/><Unknown index="7" dependencies="1"/>
-      <Unknown index="8" dependencies=""/><Unknown index="10" dependencies="9"/><Unknown index="13" dependencies="12"/>
+      <Unknown index="2" dependencies="1"/><Unknown index="5" dependencies="4"/><Unknown index="7" dependencies="6"/>
+      <Unknown index="9" dependencies="1"/><Unknown index="10" dependencies=""/><Unknown index="12" dependencies="11"/>
+      <Unknown index="15" dependencies="14"/>
     </Outputs>
   </ModelStructure>
 </fmiModelDescription>
