@@ -88,9 +88,10 @@ def test_typed_parameters_from_set_and_their_errors(c_fmu_dir, tmp_path, run_cli
     assert columns["counter.count"] == ["0"] * 4          # disabled: never counts
     assert columns["ft.bool_out"] == ["1"] * 4            # not odd, inverted
     assert columns["ft.string_out"] == ["n="] + ["n=count 0"] * 3
-    for assignment, message in (("counter.increment=1.5", "counter.increment is Integer: value 1.5 is not an integer"),
-                                ("counter.enabled=2", "counter.enabled is Boolean: value 2 is not true or false"),
-                                ("ft.prefix=3", "ft.prefix is String: value 3 is not a text")):
+    for assignment, message in (
+            ("counter.increment=1.5", "counter.increment: value 1.5 is not a valid Integer (a 32-bit integer)"),
+            ("counter.enabled=2", "counter.enabled: value 2 is not a valid Boolean (true or false)"),
+            ("ft.prefix=3", "ft.prefix: value 3 is not a valid String (a text)")):
         code, _, err = run_cli("run", str(SCENARIO), "--out", str(tmp_path / "b"), "--set", assignment)
         assert code == 2 and message in err, err
 

@@ -71,10 +71,10 @@ def typed_value(variable, value):
         return bool(value)
     if kind == "String" and isinstance(value, str):
         return value
-    expected = {"Real": "a number", "Integer": "an integer (32 bit)", "Boolean": "true or false",
+    expected = {"Real": "a number", "Integer": "a 32-bit integer", "Boolean": "true or false",
                 "String": "a text", "Enumeration": "one of " + ", ".join(
                     f"{n} ({v})" for n, v in enumeration_items(variable).items())}[kind]
-    raise ValueError(f"{name} is {kind}: value {value!r} is not {expected}")
+    raise ValueError(f"{name}: value {value!r} is not a valid {kind} ({expected})")
 
 
 def signal_of(model_description, variable) -> Signal:
