@@ -5,6 +5,7 @@ single-FMU systems."""
 from __future__ import annotations
 
 import csv
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -82,16 +83,20 @@ def test_typed_parameters_from_set_and_their_errors(c_fmu_dir, tmp_path, run_cli
     monkeypatch.setenv("PAMCOSIM_FMU_DIR", str(c_fmu_dir))
     code, _, err = run_cli("run", str(SCENARIO), "--out", str(tmp_path / "a"), "--no-plots", "--stop-time", "0.3",
                            "--set", "counter.increment=2", "--set", "counter.enabled=false",
-                           "--set", 'ft.prefix="n="', "--set", "ft.invert=true")
+                           "--set", 'ft.prefix="n="', "--set", "ft.invert=true",
+                           "--set", 'ft.sign_when_zero="positive"')
     assert code == 0, err
     columns = columns_by_name(tmp_path / "a" / "results.csv")
+    assert columns["ft.sign"] == ["1"] * 4                 # the Enumeration item by name
     assert columns["counter.count"] == ["0"] * 4          # disabled: never counts
     assert columns["ft.bool_out"] == ["1"] * 4            # not odd, inverted
     assert columns["ft.string_out"] == ["n="] + ["n=count 0"] * 3
     for assignment, message in (
             ("counter.increment=1.5", "counter.increment: value 1.5 is not a valid Integer (a 32-bit integer)"),
             ("counter.enabled=2", "counter.enabled: value 2 is not a valid Boolean (true or false)"),
-            ("ft.prefix=3", "ft.prefix: value 3 is not a valid String (a text)")):
+            ("ft.prefix=3", "ft.prefix: value 3 is not a valid String (a text)"),
+            ("ft.sign_when_zero=2", "ft.sign_when_zero: value 2 is not a valid Enumeration "
+                                    "(one of negative (-1), zero (0), positive (1))")):
         code, _, err = run_cli("run", str(SCENARIO), "--out", str(tmp_path / "b"), "--set", assignment)
         assert code == 2 and message in err, err
 
@@ -122,11 +127,14 @@ def test_an_fmu_error_ends_the_run_with_its_message_and_every_sample_kept(c_fmu_
 
 def test_typed_system_exports_to_ssp_and_runs_back_identically(c_fmu_dir, tmp_path):
     system = load_scenario(str(SCENARIO))
+    system.components["ft"].parameters.update(invert=True, gain=-2.5, sign_when_zero=-1)
     ssp = export_ssp(system, tmp_path / "types.ssp", c_fmu_dir)
     assert validate_ssp(ssp) == []
+    assert '<ssv:Enumeration value="negative" />' in zipfile.ZipFile(ssp).read("SystemStructure.ssd").decode()
     loaded = read_ssp(ssp)
     try:
-        assert loaded.components["ft"].parameters == {"offset": 100, "prefix": 'got "'}
+        assert loaded.components["ft"].parameters == {"offset": 100, "prefix": 'got "', "invert": True,
+                                                      "gain": -2.5, "sign_when_zero": "negative"}
         assert loaded.connections == system.connections
         run_system(system, tmp_path / "toml", c_fmu_dir, plot=False)
         run_system(loaded, tmp_path / "ssp", c_fmu_dir, plot=False)

@@ -35,6 +35,8 @@
       description="sign of real_in"><Enumeration declaredType="Sign"/></ScalarVariable>
     <ScalarVariable name="steps" valueReference="4" causality="output" variability="discrete"
       description="steps taken"><Integer/></ScalarVariable>
+    <ScalarVariable name="sign_when_zero" valueReference="5" causality="parameter" variability="fixed"
+      description="sign put out when real_in is 0"><Enumeration declaredType="Sign" start="0"/></ScalarVariable>
     <ScalarVariable name="bool_in" valueReference="0" causality="input" variability="discrete"
       description="Boolean input"><Boolean start="false"/></ScalarVariable>
     <ScalarVariable name="bool_out" valueReference="1" causality="output" variability="discrete"
@@ -51,8 +53,8 @@
   <ModelStructure>
     <Outputs>
       <Unknown index="2" dependencies="1"/><Unknown index="5" dependencies="4"/><Unknown index="7" dependencies="6"/>
-      <Unknown index="9" dependencies="1"/><Unknown index="10" dependencies=""/><Unknown index="12" dependencies="11"/>
-      <Unknown index="15" dependencies="14"/>
+      <Unknown index="9" dependencies="1"/><Unknown index="10" dependencies=""/><Unknown index="13" dependencies="12"/>
+      <Unknown index="16" dependencies="15"/>
     </Outputs>
   </ModelStructure>
 </fmiModelDescription>
