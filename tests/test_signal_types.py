@@ -143,12 +143,24 @@ def test_typed_system_exports_to_ssp_and_runs_back_identically(c_fmu_dir, tmp_pa
     assert (tmp_path / "toml" / "results.csv").read_bytes() == (tmp_path / "ssp" / "results.csv").read_bytes()
 
 
-def test_integer_boolean_and_string_connections_match_libcosim_exactly(c_fmu_dir, tmp_path, run_cli, monkeypatch):
-    pytest.importorskip("libcosimpy")
+def master_or_skip(master: str) -> None:
+    """Skip unless the independent `master` (libcosim, ecos) can be loaded here."""
+    try:
+        __import__({"libcosim": "libcosimpy", "ecos": "ecospy"}[master])
+    except ImportError:
+        pytest.skip(f"{master} is not installed (pip install 'pam-cosim[interop]')")
+    except OSError as error:  # ecospy's binary links Debian's libtbb12
+        pytest.skip(f"{master} cannot load its library ({error})")
+
+
+@pytest.mark.parametrize("master", ["libcosim", "ecos"])
+def test_integer_boolean_and_string_connections_match_the_other_masters_exactly(c_fmu_dir, run_cli, monkeypatch,
+                                                                                master):
+    master_or_skip(master)
     from orchestrator.interop.crosscheck import crosscheck
 
-    report = crosscheck(load_scenario(str(SCENARIO)), c_fmu_dir)
-    assert report["steps"] == 10
+    report = crosscheck(load_scenario(str(SCENARIO)), c_fmu_dir, master=master)
+    assert report["steps"] == 10 and report["master"] == master
     assert {ref: e["type"] for ref, e in report["signals"].items()} == {
         "counter.count": "Integer", "counter.odd": "Boolean", "counter.text": "String", "ft.int_out": "Integer",
         "ft.bool_out": "Boolean", "ft.string_out": "String", "ft.steps": "Integer", "ft.real_out": "Real"}
@@ -156,7 +168,7 @@ def test_integer_boolean_and_string_connections_match_libcosim_exactly(c_fmu_dir
     assert all(e["max_abs"] == 0.0 for e in report["signals"].values())
     assert list(report["skipped"]) == ["ft.sign"]  # libcosim ignores Enumerations
     monkeypatch.setenv("PAMCOSIM_FMU_DIR", str(c_fmu_dir))
-    code, out, err = run_cli("crosscheck", str(SCENARIO))
+    code, out, err = run_cli("crosscheck", str(SCENARIO), "--master", master)
     assert code == 0, err
     assert "max_relative_deviation = 0.000e+00" in out and "ft.sign" in out and "not compared" in out
 
@@ -170,7 +182,8 @@ def test_libcosim_deviation_counts_differing_strings():
     assert deviation(np.array([0, 4]), np.array([0, 3]), "Integer") == (1.0, 0.25)
 
 
-def test_a_single_fmu_system_exports_a_valid_ssp_and_cross_checks(c_fmu_dir, tmp_path, run_cli, monkeypatch):
+@pytest.mark.parametrize("master", ["libcosim", "ecos"])
+def test_a_single_fmu_system_exports_a_valid_ssp_and_cross_checks(c_fmu_dir, tmp_path, run_cli, monkeypatch, master):
     scenario = tmp_path / "single.toml"
     scenario.write_text('stop_time = 0.5\n[components.counter]\nfmu = "Counter"\nstep = 0.1\n'
                         'parameters = { increment = 2 }\n')
@@ -180,10 +193,10 @@ def test_a_single_fmu_system_exports_a_valid_ssp_and_cross_checks(c_fmu_dir, tmp
     loaded = read_ssp(tmp_path / "single.ssp")
     remove_extraction(loaded)
     assert loaded.connections == [] and list(loaded.components) == ["counter"]
-    pytest.importorskip("libcosimpy")
+    master_or_skip(master)
     from orchestrator.interop.crosscheck import crosscheck
 
-    report = crosscheck(load_scenario(str(scenario)), c_fmu_dir)
+    report = crosscheck(load_scenario(str(scenario)), c_fmu_dir, master=master)
     assert sorted(report["signals"]) == ["counter.count", "counter.odd", "counter.text"]  # every output
     assert report["max_relative_deviation"] == 0.0 and report["steps"] == 5
 

@@ -6,12 +6,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from orchestrator.cli import (build, crosscheck, export_ssp, identify, report, rig_emulator, run, scenarios,
-                              sweep, validate)
+from orchestrator.cli import (build, crosscheck, export_ssp, host_env, identify, report, rig_emulator, run,
+                              scenarios, sweep, validate)
 from orchestrator.cli.common import CliError
 
 #: the verbs, in the order `pamcosim --help` lists them
-VERBS = (build, validate, scenarios, run, report, identify, export_ssp, crosscheck, rig_emulator, sweep)
+VERBS = (build, validate, scenarios, run, report, identify, export_ssp, crosscheck, host_env, rig_emulator, sweep)
 
 
 def make_parser() -> argparse.ArgumentParser:

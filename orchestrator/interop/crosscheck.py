@@ -1,17 +1,22 @@
-"""Cross-check our master against an independent FMI master: OSP libcosim (libcosimpy).
+"""Cross-check our master against an independent C++ FMI master: OSP libcosim (libcosimpy)
+or Ecos (ecospy).
 
-Both run the same SSP archive. libcosim's fixed-step algorithm steps every slave over the
-same interval and then transfers outputs to inputs, i.e. Jacobi; our master runs in
-Jacobi mode for the comparison (Gauss-Seidel differs from it by design). The deviation
-per signal is max |ours - libcosim| over the run, relative to max |ours|: for Reals,
-Integers, Enumerations and Booleans (as 1 and 0) alike; for a String, the number of
-samples that differ (and their fraction). A system that records nothing (one FMU without
-connections, say) is compared on every output of every component.
+Each runs the same SSP archive. The fixed-step algorithms of both step every slave over the
+same interval and then transfer outputs to inputs, i.e. Jacobi; our master runs in Jacobi
+mode for the comparison (Gauss-Seidel differs from it by design). The deviation per signal
+is max |ours - theirs| over the run, relative to max |ours|: for Reals, Integers and
+Booleans (as 1 and 0) alike; for a String, the number of samples that differ (and their
+fraction). A system that records nothing (one FMU without connections, say) is compared on
+every output of every component.
 
 libcosim ignores FMI 2.0 Enumeration variables (it logs "Enumeration variable type not
 supported" and refuses an SSP connector to one), so recorded Enumerations are left out of
-the comparison (the report lists them under ``skipped``) and a connection of Enumerations
-is refused with that reason.
+the comparison with both masters (the report lists them under ``skipped``) and a
+connection of Enumerations is refused with that reason; so is a type conversion.
+
+libcosim applies every inline parameter binding of the SSP. Ecos gathers the bindings into
+named parameter sets and applies one only when `init` is given its name; our exports put
+every binding in one set named after the system (`orchestrator.interop.ssp.parameter_set_name`).
 """
 from __future__ import annotations
 
@@ -22,14 +27,33 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.cosim.runner import recorded_references, run_system
-from orchestrator.cosim.system import ScenarioError, System
+from orchestrator.cosim.system import ScenarioError, System, load_scenario, scenario_names
 from orchestrator.fmi.model_description import FmuDescription
-from orchestrator.interop.ssp import export_ssp, read_ssp, remove_extraction
+from orchestrator.interop.ssp import export_ssp, parameter_set_name, read_ssp, remove_extraction
 from orchestrator.paths import component_fmu_path
+
+#: the independent masters `crosscheck` can compare with
+MASTERS = ("libcosim", "ecos")
 
 #: libcosim's observer call per FMI type (an Enumeration is an Integer in libcosim)
 _LAST_VALUES = {"Real": "last_real_values", "Integer": "last_integer_values", "Enumeration": "last_integer_values",
                 "Boolean": "last_boolean_values", "String": "last_string_values"}
+
+
+def closed_loop_scenarios() -> list[str]:
+    """Every shipped scenario with a controller in it (feedback through FMUs)."""
+    return [name for name in scenario_names()
+            if any("Controller" in c.fmu for c in load_scenario(name).components.values())]
+
+
+def single_step(system: System, master: str) -> float:
+    """The one communication step [s] of all components (the SSP loaders of both masters
+    have one step for the whole system, so components with different steps cannot be compared)."""
+    steps = {c.step for c in system.components.values()}
+    if len(steps) != 1:
+        raise ScenarioError(f"{system.name}: components have different steps {sorted(steps)}; {master}'s SSP "
+                            "loader has one step for all, so the systems would not be the same")
+    return steps.pop()
 
 
 def run_libcosim(ssp_path: Path, system: System, references: list[str], stop_time: float,
@@ -42,11 +66,7 @@ def run_libcosim(ssp_path: Path, system: System, references: list[str], stop_tim
         from libcosimpy.CosimObserver import CosimObserver
     except ImportError:
         raise ScenarioError("libcosimpy is not installed: pip install 'pam-cosim[interop]'") from None
-    steps = {c.step for c in system.components.values()}
-    if len(steps) != 1:
-        raise ScenarioError(f"{system.name}: components have different steps {sorted(steps)}; libcosim's SSP "
-                            "loader has one step for all, so the systems would not be the same")
-    step = steps.pop()
+    step = single_step(system, "libcosim")
     log_output_level(CosimLogLevel.ERROR)
     execution = CosimExecution.from_ssp_file(str(ssp_path), int(round(step * 1e9)))
     observer = CosimObserver.create_last_value()
@@ -67,6 +87,44 @@ def run_libcosim(ssp_path: Path, system: System, references: list[str], stop_tim
             value = last_values(index, [vr])[0]
             values[ref].append(value.decode("utf-8", "replace") if isinstance(value, bytes) else value)
     execution.stop()
+    return {ref: np.array(column, dtype=object if types.get(ref) == "String" else None)
+            for ref, column in values.items()}
+
+
+#: ecospy's getter per FMI type
+_ECOS_GET = {"Real": "get_real", "Integer": "get_integer", "Boolean": "get_bool", "String": "get_string"}
+
+
+def run_ecos(ssp_path: Path, system: System, references: list[str], stop_time: float,
+             types: dict[str, str] | None = None) -> dict[str, np.ndarray]:
+    """Values of `references` after each macro step of Ecos, one array per reference.
+
+    Ecos runs in this process, so its FMUs find Python as in any Python program (the host
+    environment of `pamcosim host-env` is for hosts that are not Python programs)."""
+    try:
+        from ecospy import EcosLib, EcosSimulation
+    except ImportError:
+        raise ScenarioError("ecospy is not installed: pip install 'pam-cosim[interop]'") from None
+    except OSError as error:  # its binary links libtbb.so.12
+        raise ScenarioError(f"ecospy cannot load its library ({error}); on Debian: apt-get install libtbb12") from None
+    types = types or {}
+    step = single_step(system, "Ecos")
+    EcosLib.set_log_level("warn")
+    simulation = EcosSimulation(step_size=step, ssp_path=str(ssp_path))
+    try:
+        if not simulation.init(parameter_set=parameter_set_name(system)):
+            raise ScenarioError(f"Ecos could not initialise {ssp_path.name}: {EcosLib.get_last_error()}")
+        getters = [("::".join(system.signal_owner(ref)), getattr(simulation, _ECOS_GET[types.get(ref, "Real")]))
+                   for ref in references]
+        n_steps = int(round(stop_time / step))
+        values = {ref: [] for ref in references}
+        for _ in range(n_steps):
+            simulation.step(1)
+            for ref, (identifier, get) in zip(references, getters):
+                values[ref].append(get(identifier))
+        simulation.terminate()
+    finally:
+        simulation.free()
     return {ref: np.array(column, dtype=object if types.get(ref) == "String" else None)
             for ref, column in values.items()}
 
@@ -95,8 +153,8 @@ def comparable_system(system: System, fmu_dir: Path) -> tuple[System, list[str]]
         return variable.type if variable is not None else None
 
     if system.converted:
-        raise ScenarioError(f"{system.name}: {', '.join(system.converted)} convert a type; libcosim connects "
-                            "only variables of one type, so the systems would not be the same")
+        raise ScenarioError(f"{system.name}: {', '.join(system.converted)} convert a type; the other masters "
+                            "connect only variables of one type, so the systems would not be the same")
     for src, dst in system.connections:
         if type_of(src) == "Enumeration" or type_of(dst) == "Enumeration":
             raise ScenarioError(f"{system.name}: {src} -> {dst} connects Enumerations, which libcosim ignores "
@@ -120,12 +178,14 @@ def comparable_system(system: System, fmu_dir: Path) -> tuple[System, list[str]]
     return system, skipped
 
 
-def crosscheck(system: System, fmu_dir: Path, stop_time: float | None = None) -> dict:
-    """Run `system` in our master (Jacobi) and in libcosim from one SSP file.
+def crosscheck(system: System, fmu_dir: Path, stop_time: float | None = None, master: str = "libcosim") -> dict:
+    """Run `system` in our master (Jacobi) and in `master` (one of `MASTERS`) from one SSP file.
 
-    Returns ``{"signals": {ref: {"type": ..., "max_abs": ..., "max_relative": ...}},
+    Returns ``{"master": ..., "signals": {ref: {"type": ..., "max_abs": ..., "max_relative": ...}},
     "max_relative_deviation": ..., "steps": ..., "skipped": {ref: reason}}``.
     """
+    if master not in MASTERS:
+        raise ScenarioError(f"unknown master {master!r}; choose one of {', '.join(MASTERS)}")
     stop = system.stop_time if stop_time is None else stop_time
     system, skipped = comparable_system(system, fmu_dir)
     with tempfile.TemporaryDirectory(prefix="pamcosim_crosscheck_") as tmp:
@@ -141,12 +201,14 @@ def crosscheck(system: System, fmu_dir: Path, stop_time: float | None = None) ->
             raise ScenarioError(f"our master did not complete: {ours.summary['status']}")
         references = recorded_references(ours_system)
         types = {ref: ours.units[ref].type for ref in references}
-        theirs = run_libcosim(ssp_path, ours_system, references, stop, types)
+        run_theirs = run_libcosim if master == "libcosim" else run_ecos
+        theirs = run_theirs(ssp_path, ours_system, references, stop, types)
     report = {}
     worst = 0.0
     for ref in references:
         max_abs, relative = deviation(ours.signals[ref][1:], theirs[ref], types[ref])
         report[ref] = {"type": types[ref], "max_abs": max_abs, "max_relative": relative}
         worst = max(worst, relative)
-    return {"signals": report, "max_relative_deviation": worst, "steps": len(theirs[references[0]]),
-            "skipped": {ref: "Enumeration: libcosim ignores FMI 2.0 Enumeration variables" for ref in skipped}}
+    return {"master": master, "signals": report, "max_relative_deviation": worst, "steps": len(theirs[references[0]]),
+            "skipped": {ref: "Enumeration: libcosim ignores FMI 2.0 Enumeration variables, so neither master "
+                             "is compared on them" for ref in skipped}}
