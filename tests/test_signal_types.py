@@ -233,3 +233,19 @@ def test_conversions_are_checked(c_fmu_dir, tmp_path, connection, message):
         "connections": [connection]}, "conversion")
     with pytest.raises(ScenarioError, match=message):
         run_system(system, tmp_path, c_fmu_dir, plot=False)
+
+
+@pytest.mark.parametrize("mode", ["gauss-seidel", "jacobi"])
+def test_a_typed_slave_with_only_the_generic_calls_runs_like_the_fmu(c_fmu_dir, tmp_path, mode):
+    """The default `Slave.stepper` interleaves the typed vectors into the generic calls."""
+    from orchestrator.cosim.runner import make_fmu_slaves
+    from tests.test_slave_stepper import GenericLoopPlant
+
+    system = load_scenario(str(SCENARIO))
+    system.mode = mode
+    direct = run_system(system, tmp_path / "fmu", c_fmu_dir, plot=False)
+    feedthrough = GenericLoopPlant(make_fmu_slaves(system, c_fmu_dir, {})["ft"], system.components["ft"].parameters)
+    assert {s.type for s in feedthrough.inputs} == {"Integer", "Boolean", "String"}
+    wrapped = run_system(system, tmp_path / "generic", c_fmu_dir, replace={"ft": feedthrough}, plot=False)
+    assert direct.completed and wrapped.completed
+    assert (tmp_path / "generic" / "results.csv").read_bytes() == (tmp_path / "fmu" / "results.csv").read_bytes()

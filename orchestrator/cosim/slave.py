@@ -125,7 +125,8 @@ class Slave(ABC):
         def step(t: float, h: float) -> None:
             for binding, into in zip(bindings, gathers):
                 binding.source.take(binding.input_index, out=into)
-            set_inputs([gathers[b][j].item() for b, j in slot_in])
+            gathered_values = [into.tolist() for into in gathers]  # Python values (str for Strings)
+            set_inputs([gathered_values[b][j] for b, j in slot_in])
             do_step(t, h)
             for (b, j), value in zip(slot_out, get_outputs()):
                 bindings[b].outputs[j] = value
