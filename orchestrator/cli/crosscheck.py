@@ -33,6 +33,8 @@ def run(args) -> int:
     print(f"{'signal':<{width}}  {header:<22}  relative")
     for ref, entry in report["signals"].items():
         print(f"{ref:<{width}}  {entry['max_abs']:<22.3e}  {entry['max_relative']:.3e}")
+    for ref, reason in report.get("skipped", {}).items():
+        print(f"{ref:<{width}}  not compared: {reason}")
     print(f"steps = {report['steps']}")
     print(f"max_relative_deviation = {report['max_relative_deviation']:.3e}")
     return 0

@@ -2,6 +2,8 @@
 needs to load our FMUs (LD_PRELOAD of libpython, PYTHONHOME, PYTHONPATH), for ``eval``."""
 from __future__ import annotations
 
+from orchestrator.cli.common import CliError
+
 
 def add_parser(sub):
     p = sub.add_parser("host-env", help="print the environment a non-Python host needs for our FMUs "
@@ -11,7 +13,6 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from orchestrator.cli.common import CliError
     from orchestrator.interop.host_env import HostEnvError, host_environment, json_text, shell_text
 
     try:
