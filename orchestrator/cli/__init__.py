@@ -1,32 +1,83 @@
-"""`pamcosim`: the command line. Each verb lives in its own module of this package and adds
-its own subparser (`add_parser`); `orchestrator.cli.common` holds what the verbs share. This
-module only wires them; ``python -m orchestrator.cli`` runs `main` (`__main__.py`)."""
+"""`pamcosim`: the command line. Each verb lives in its own module of this package: a
+one-line `HELP` and `add_parser`, which adds its subparser. `orchestrator.cli.common` holds
+what the verbs share. This module only wires them; ``python -m orchestrator.cli`` runs
+`main` (`__main__.py`).
+
+Start-up is kept light: only the invoked verb's subparser is built (some import the
+numerical code to list their choices); the others are listed by their `HELP` line, so
+``pamcosim --help``, ``--version`` and ``scenarios`` import no numpy, scipy or matplotlib.
+
+One exit path: a user error (`CliError`, an unreadable or unwritable path) is one line
+``pamcosim: error: ...`` and exit code 2; a run that failed or was interrupted exits with 1
+(its samples kept); Ctrl-C before a run starts is one line and exit code 1. Anything else
+is reported in one line too (exit 1); ``PAMCOSIM_TRACEBACK=1`` shows its traceback.
+"""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from orchestrator.cli import (build, crosscheck, export_ssp, identify, report, rig_emulator, run, scenarios,
                               sweep, validate)
 from orchestrator.cli.common import CliError
 
-#: the verbs, in the order `pamcosim --help` lists them
-VERBS = (build, validate, scenarios, run, report, identify, export_ssp, crosscheck, rig_emulator, sweep)
+#: the verbs by name, in the order `pamcosim --help` lists them
+VERBS = {"build": build, "validate": validate, "scenarios": scenarios, "run": run, "report": report,
+         "identify": identify, "export-ssp": export_ssp, "crosscheck": crosscheck,
+         "rig-emulator": rig_emulator, "sweep": sweep}
+
+DESCRIPTION = ("pam-cosim: PAM robot arms and their controllers as FMI 2.0 co-simulation FMUs, "
+               "co-simulated by its own master, with a real rig in place of the plant over a serial line (HIL). "
+               "`pamcosim VERB --help` shows a verb's options.")
 
 
-def make_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="pamcosim", description="the pam-cosim command line")
+def version() -> str:
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as package_version
+
+    try:
+        return package_version("pam-cosim")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+def make_parser(verbs=None) -> argparse.ArgumentParser:
+    """The parser; the subparsers of `verbs` (default: all) in full, the others as their help line."""
+    parser = argparse.ArgumentParser(prog="pamcosim", description=DESCRIPTION)
+    parser.add_argument("--version", action="version", version=f"pamcosim {version()}")
     sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
-    for verb in VERBS:
-        verb.add_parser(sub)
+    for name, verb in VERBS.items():
+        if verbs is None or name in verbs:
+            verb.add_parser(sub)
+        else:
+            sub.add_parser(name, help=verb.HELP, add_help=False)
     return parser
 
 
+def invoked_verb(argv) -> str | None:
+    """The verb named on the command line (the first word that is not an option)."""
+    return next((word for word in argv if not word.startswith("-")), None)
+
+
 def main(argv=None) -> int:
-    parser = make_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
+        args = make_parser({invoked_verb(argv)}).parse_args(argv)
         return int(args.handler(args) or 0)
     except CliError as error:
-        print(f"pamcosim: error: {error}", file=sys.stderr)
-        return 2
+        return fail(str(error), 2)
+    except KeyboardInterrupt:
+        return fail("interrupted (Ctrl-C) before the run started; nothing was run", 1)
+    except OSError as error:  # a path the user gave: a file where a folder is expected, no permission, ...
+        where = f": {error.filename}" if error.filename else ""
+        return fail(f"{error.strerror or error}{where}", 2)
+    except Exception as error:
+        if os.environ.get("PAMCOSIM_TRACEBACK"):
+            raise
+        return fail(f"unexpected {type(error).__name__}: {error} (PAMCOSIM_TRACEBACK=1 shows where)", 1)
+
+
+def fail(message: str, code: int) -> int:
+    print(f"pamcosim: error: {message}", file=sys.stderr)
+    return code

@@ -7,8 +7,12 @@ from orchestrator.cli.common import CliError
 from orchestrator.paths import fmu_dir
 
 
+#: the one line `pamcosim --help` shows for this verb
+HELP = "build every FMU into build/fmus/ (or --out)"
+
+
 def add_parser(sub):
-    p = sub.add_parser("build", help="build every FMU into build/fmus/ (or --out)")
+    p = sub.add_parser("build", help=HELP)
     p.add_argument("names", nargs="*", help="FMU model names (default: all)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: build/fmus)")
     p.set_defaults(handler=run)

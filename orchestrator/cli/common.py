@@ -38,9 +38,11 @@ def check_rt_priority(priority: int, paced: bool) -> None:
         raise CliError(f"--rt-priority {priority}: {error}") from None
 
 
-def read_overrides(assignments, param_files) -> dict:
-    """``--params`` files then ``--set`` assignments, as ``{"INSTANCE.PARAM": value}`` in order."""
+def read_overrides(assignments, param_files, origins: dict | None = None) -> dict:
+    """``--params`` files then ``--set`` assignments, as ``{"INSTANCE.PARAM": value}`` in order;
+    `origins` (if given) gets where each came from (``--set ...``, ``--params FILE``)."""
     overrides = {}
+    origins = {} if origins is None else origins
     for file in param_files:
         if not file.is_file():
             raise CliError(f"--params: file not found: {file}")
@@ -53,32 +55,47 @@ def read_overrides(assignments, param_files) -> dict:
                 raise CliError(f"--params {file}: {instance!r} must be a table [INSTANCE]")
             for name, value in table.items():
                 overrides[f"{instance}.{name}"] = value
+                origins[f"{instance}.{name}"] = f"--params {file}"
     for assignment in assignments:
         target, sep, text = assignment.partition("=")
         if not sep or "." not in target:
             raise CliError(f"--set {assignment!r}: expected INSTANCE.PARAM=VALUE")
         overrides[target.strip()] = parse_value(text.strip())
+        origins[target.strip()] = "--set"
     return overrides
 
 
 def apply_overrides(system, assignments, param_files) -> None:
+    """Set the overrides on `system`; an unknown instance is an error naming the option it came from."""
     from orchestrator.cosim.system import ScenarioError
 
-    try:
-        for target, value in read_overrides(assignments, param_files).items():
+    origins: dict = {}
+    for target, value in read_overrides(assignments, param_files, origins).items():
+        try:
             system.set_parameter(target, value)
-    except ScenarioError as error:
-        raise CliError(str(error)) from None
+        except ScenarioError as error:
+            raise CliError(f"{origins[target]}: {error}") from None
 
 
 class ProgressBar:
-    """A one-line progress bar on stderr (shown by the master only for runs longer than 1 s)."""
+    """Progress of a run on stderr (called by the master only for runs longer than 1 s): a
+    one-line bar redrawn with ``\\r`` on a terminal; in a log (not a terminal) a plain line
+    ``progress: 5.00/20.00 s`` at each tenth of the run, so logs get no bars."""
 
-    def __init__(self, stream=sys.stderr, width=30):
-        self.stream, self.width, self.shown = stream, width, False
+    def __init__(self, stream=None, width=30):
+        self.stream = stream if stream is not None else sys.stderr
+        self.width, self.shown = width, False
+        self.terminal = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.tenths_logged = 0
 
     def __call__(self, t, stop):
         done = min(1.0, t / stop) if stop > 0 else 1.0
+        if not self.terminal:
+            if int(done * 10) > self.tenths_logged:
+                self.tenths_logged = int(done * 10)
+                self.stream.write(f"progress: {t:.2f}/{stop:.2f} s\n")
+                self.stream.flush()
+            return
         filled = int(done * self.width)
         self.stream.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {t:7.2f}/{stop:.2f} s")
         self.stream.flush()
@@ -88,6 +105,7 @@ class ProgressBar:
         if self.shown:
             self.stream.write("\n")
             self.stream.flush()
+            self.shown = False
 
 
 def hil_plant(system, instance: str, port: str, fmus: Path, handshake_timeout: float):
@@ -104,6 +122,7 @@ def hil_plant(system, instance: str, port: str, fmus: Path, handshake_timeout: f
         raise CliError(f"FMU not found: {fmu} (run `pamcosim build`; the rig's schema is checked against it)")
     if component.parameters:
         print(f"note: the rig has its own parameters; the scenario's {instance} parameters "
-              f"({', '.join(sorted(component.parameters))}) are not applied", file=sys.stderr)
+              f"({', '.join(sorted(component.parameters))}) are not sent to it (an emulated rig takes them "
+              f"with `pamcosim rig-emulator --scenario {system.name}`)", file=sys.stderr)
     return HilSlave(port, Schema.from_model_description(fmu), name=instance, step_size=component.step,
                     handshake_timeout=handshake_timeout)

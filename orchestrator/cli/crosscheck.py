@@ -8,8 +8,12 @@ from orchestrator.cli.common import CliError
 from orchestrator.paths import fmu_dir
 
 
+#: the one line `pamcosim --help` shows for this verb
+HELP = "compare our master with libcosim on a scenario (needs [interop])"
+
+
 def add_parser(sub):
-    p = sub.add_parser("crosscheck", help="compare our master with libcosim on a scenario (needs [interop])")
+    p = sub.add_parser("crosscheck", help=HELP)
     p.add_argument("scenario", help="scenario name or .toml file")
     p.add_argument("--stop-time", type=float, default=None)
     p.add_argument("--fmu-dir", type=Path, default=None)

@@ -7,8 +7,12 @@ from orchestrator.cli.common import CliError, apply_overrides
 from orchestrator.paths import fmu_dir
 
 
+#: the one line `pamcosim --help` shows for this verb
+HELP = "write a scenario as an SSP 1.0 archive (FMUs under resources/)"
+
+
 def add_parser(sub):
-    p = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive (FMUs under resources/)")
+    p = sub.add_parser("export-ssp", help=HELP)
     p.add_argument("scenario", help="scenario name or .toml file")
     p.add_argument("out", type=Path, help="the .ssp file to write")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="INSTANCE.PARAM=VALUE")

@@ -19,12 +19,15 @@ RAW_CSV = "identification_raw.csv"
 STRPP_TOML = "strpp_initial.toml"
 
 
+#: the one line `pamcosim --help` shows for this verb
+HELP = "PRBS identification experiment; fit ARX, GA and neural models; compare them on validation data"
+
+
 def add_parser(sub):
     from orchestrator.identification.compare import DEFAULT_METHODS, METHODS
     from orchestrator.identification.experiment import PLANTS
 
-    p = sub.add_parser("identify", help="PRBS identification experiment; fit ARX, GA and neural "
-                                        "models; compare on the validation half")
+    p = sub.add_parser("identify", help=HELP)
     p.add_argument("--plant", choices=sorted(PLANTS), help="plant FMU to excite")
     p.add_argument("--joint", type=int, help="joint (link) to excite and identify")
     p.add_argument("--data", type=Path, default=None, metavar="CSV",
@@ -34,18 +37,23 @@ def add_parser(sub):
                    help=f"methods to fit (default: {' '.join(DEFAULT_METHODS)}; also: mga_lm)")
     p.add_argument("--emit", choices=["strpp"], default=None,
                    help=f"write the best ARX model as STR-PP initial parameters ({STRPP_TOML})")
+    p.add_argument("--scenario", default=None, metavar="NAME|FILE",
+                   help="with --emit: the scenario the parameters are for; its instances that measure the "
+                        "identified joint get a table each (default: strpp-antagonistic for --plant "
+                        "antagonistic, strpp-linkN for --plant link --joint N)")
     p.add_argument("--strpp-instance", action="append", default=None, metavar="NAME",
-                   help="STR-PP instance name, a TOML table (repeatable; default: controller)")
+                   help="with --emit: name the TOML table(s) yourself instead (repeatable)")
     p.add_argument("--duration", type=float, default=40.0,
                    help="experiment length [s]; first half trains, second half validates")
     p.add_argument("--seed", type=int, default=0, help="seed of the GA and of the network weights")
     p.add_argument("--hidden-units", type=int, default=5, help="hidden neurons of the neural models")
     p.add_argument("--ga-generations", type=int, default=100, help="generations of the modified GA")
     p.add_argument("--nn-max-nfev", type=int, default=100, help="LM evaluations per neural training start")
-    p.add_argument("--set", dest="assignments", action="append", default=[], metavar="plant.PARAM=VALUE",
-                   help="override a plant parameter (repeatable)")
+    p.add_argument("--set", dest="assignments", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
+                   help="override a parameter of the experiment (repeatable): plant.PARAM, or valve_command.PARAM "
+                        "for the PRBS (bit_time, register_length); values as for `run --set`")
     p.add_argument("--params", type=Path, action="append", default=[], metavar="FILE",
-                   help="TOML file with a [plant] table of parameters")
+                   help="TOML file of [plant] (or [valve_command]) tables of parameters")
     p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")
     p.add_argument("--plant-port", default=None, metavar="PORT",
                    help="run the experiment on a HIL rig at PORT instead of the plant FMU (real time)")
@@ -54,26 +62,89 @@ def add_parser(sub):
 
 
 class MethodProgress:
-    """One progress line per method on stderr: ``mga      [#####.....]  50/100 best F = ...``."""
+    """Progress per method on stderr: on a terminal one redrawn line per method
+    (``mga      [#####.....]  50/100 best F = ...``); in a log one plain line per method when it
+    ends (the last status), so logs get no bars."""
 
     def __init__(self, stream=None, width=30):
         self.stream = stream if stream is not None else sys.stderr
-        self.width, self.method = width, None
+        self.width, self.method, self.last = width, None, ""
+        self.terminal = hasattr(self.stream, "isatty") and self.stream.isatty()
 
     def __call__(self, method, done, total, status):
         if method != self.method:
             self.close()
             self.method = method
+        self.last = f"{done:>4}/{total} {status}"
+        if not self.terminal:
+            return
         filled = int(self.width * done / total) if total else self.width
-        self.stream.write(f"\r{method:<8} [{'#' * filled}{'.' * (self.width - filled)}] "
-                          f"{done:>4}/{total} {status}")
+        self.stream.write(f"\r{method:<8} [{'#' * filled}{'.' * (self.width - filled)}] {self.last}")
         self.stream.flush()
 
     def close(self):
         if self.method is not None:
-            self.stream.write("\n")
+            self.stream.write("\n" if self.terminal else f"{self.method:<8} {self.last}\n")
             self.stream.flush()
             self.method = None
+
+
+#: with --emit strpp: the scenario the parameters are for, by plant ({joint}: the joint)
+EMIT_SCENARIOS = {"antagonistic": "strpp-antagonistic", "link": "strpp-link{joint}"}
+#: with --emit strpp: the FMU whose instances get the tables
+EMIT_FMU = {"strpp": "StrPpController"}
+
+
+def emit_target(args) -> tuple[str | None, list[str]]:
+    """(scenario, instance names) the --emit tables are for; checked before anything runs."""
+    from orchestrator.cosim.system import ScenarioError, load_scenario
+    from orchestrator.identification.emit import instances_fed_by_joint
+    from orchestrator.identification.experiment import PLANTS
+
+    if args.strpp_instance:
+        if args.scenario:
+            raise CliError("--emit: give either --scenario or --strpp-instance")
+        return None, list(args.strpp_instance)
+    if args.plant is None:
+        if not args.scenario:
+            raise CliError("--emit with --data: name the scenario the parameters are for (--scenario NAME) "
+                           "or the instances (--strpp-instance NAME)")
+        raise CliError("--emit --scenario with --data: the record does not say which plant and joint it "
+                       "is; give --strpp-instance NAME")
+    name = args.scenario or EMIT_SCENARIOS[args.plant].format(joint=args.joint)
+    try:
+        system = load_scenario(name)
+    except ScenarioError as error:
+        raise CliError(f"--scenario: {error}") from None
+    wiring = PLANTS[args.plant]
+    instances = instances_fed_by_joint(system, EMIT_FMU[args.emit], wiring.fmu, wiring.angle(args.joint),
+                                       args.joint, wiring.joint_parameter)
+    if not instances:
+        found = sorted(n for n, c in system.components.items() if c.fmu == EMIT_FMU[args.emit])
+        raise CliError(f"--emit {args.emit}: scenario {system.name} has no {EMIT_FMU[args.emit]} that measures "
+                       f"joint {args.joint} of a {wiring.fmu} ({EMIT_FMU[args.emit]} instances: "
+                       f"{', '.join(found) or 'none'}); give --scenario or --strpp-instance")
+    return name, instances
+
+
+def warn_prbs_repeats(system, duration: float) -> None:
+    """Warn when the PRBS repeats within the experiment: the validation half then replays
+    the training half's input, and the validation says little about new data."""
+    from orchestrator.cosim.system import ScenarioError, seconds
+    from orchestrator.identification.experiment import EXCITATION
+
+    settings = system.components[EXCITATION].parameters
+    try:
+        bit_time = seconds(settings["bit_time"], "valve_command.bit_time")
+    except ScenarioError as error:
+        raise CliError(str(error)) from None
+    period = (2 ** int(settings["register_length"]) - 1) * bit_time
+    if period < duration:
+        shortest = duration / (2 ** int(settings["register_length"]) - 1)
+        print(f"warning: the PRBS repeats every {period:g} s ({2 ** int(settings['register_length']) - 1} bits x "
+              f"{bit_time:g} s) within the {duration:g} s experiment, so the validation half replays input of "
+              f"the training half; use a bit time of at least {shortest:.3g} s or a longer register_length",
+              file=sys.stderr)
 
 
 def format_table(result) -> str:
@@ -102,6 +173,7 @@ def run(args) -> int:
                           ("--nn-max-nfev", args.nn_max_nfev)):
         if value < 1:
             raise CliError(f"{option} must be >= 1, got {value}")
+    scenario, instances = emit_target(args) if args.emit else (None, [])
     experiment = {"duration_s": args.duration}
     if args.data is not None:
         if args.plant or args.joint is not None:
@@ -122,6 +194,7 @@ def run(args) -> int:
         except ValueError as error:
             raise CliError(str(error)) from None
         apply_overrides(system, args.assignments, args.params)
+        warn_prbs_repeats(system, args.duration)
         check_rt_priority(args.rt_priority, paced=bool(args.plant_port))
         out_dir = args.out or Path("runs") / system.name
         bar = ProgressBar()
@@ -165,10 +238,13 @@ def run(args) -> int:
             raise CliError(f"--emit strpp: {error}; include an ARX method in --methods") from None
         path = out_dir / STRPP_TOML
         fit = result.metrics[name]["val_sim_fit_pct"]
-        write_strpp_parameters(model, path, instance=args.strpp_instance or ["controller"],
-                               comment=f"pamcosim identify: {name}, validation simulation fit {fit:.1f} %")
+        write_strpp_parameters(model, path, instance=instances,
+                               comment=f"pamcosim identify: {name}, validation simulation fit {fit:.1f} %"
+                                       + (f"\nfor scenario {scenario} ({', '.join(instances)})" if scenario else ""))
         files.append(path)
         print(f"STR-PP initial parameters ({name}): {path}")
+        if scenario:
+            print(f"next: pamcosim run {scenario} --params {path}")
     for path in files:
         print(f"wrote: {path}")
     return 0

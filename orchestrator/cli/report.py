@@ -17,10 +17,14 @@ from orchestrator.paths import fmu_dir
 COLUMNS = (("claim", 30), ("paper / models.md", 34), ("ours", 46), ("verdict", 13))
 
 
+#: the one line `pamcosim --help` shows for this verb
+HELP = "run a report's scenarios and judge the paper's claims (strpp)"
+
+
 def add_parser(sub):
     from orchestrator.reports import REPORTS
 
-    p = sub.add_parser("report", help="run a report's scenarios and judge the paper's claims (strpp)")
+    p = sub.add_parser("report", help=HELP)
     p.add_argument("name", choices=sorted(REPORTS), help="which report")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/report-NAME)")
     p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")

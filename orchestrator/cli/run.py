@@ -11,8 +11,12 @@ from orchestrator.paths import fmu_dir
 DEFAULT_SCENARIO = "pdff-spring-gear"
 
 
+#: the one line `pamcosim --help` shows for this verb
+HELP = f"run a scenario (default: {DEFAULT_SCENARIO})"
+
+
 def add_parser(sub):
-    p = sub.add_parser("run", help="run a scenario (default: %s)" % DEFAULT_SCENARIO)
+    p = sub.add_parser("run", help=HELP)
     p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name, .toml or .ssp file")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/SCENARIO)")
     p.add_argument("--stop-time", type=float, default=None, help="override the stop time [s]")

@@ -2,8 +2,12 @@
 from __future__ import annotations
 
 
+#: the one line `pamcosim --help` shows for this verb
+HELP = "list the scenarios"
+
+
 def add_parser(sub):
-    p = sub.add_parser("scenarios", help="list the scenarios")
+    p = sub.add_parser("scenarios", help=HELP)
     p.set_defaults(handler=run)
 
 

@@ -8,9 +8,13 @@ from orchestrator.cli.common import CliError, read_overrides
 from orchestrator.paths import fmu_dir
 
 
+#: the one line `pamcosim --help` shows for this verb
+HELP = "run a scenario over a parameter grid or Monte Carlo draws (Dask, local or a cluster)"
+
+
 def add_parser(sub):
     p = sub.add_parser(
-        "sweep", help="run a scenario over a parameter grid / Monte Carlo draws (Dask, local or a cluster)",
+        "sweep", help=HELP,
         description="Expand --grid axes (cartesian) and --random draws into runs, execute each as an ordinary "
                     "scenario run on Dask workers, and aggregate sweep.csv, sweep.json and figures. Running the "
                     "same command again skips runs already done. Values are in the unit each FMU parameter declares, as for `run --set` (SI for physical quantities).")

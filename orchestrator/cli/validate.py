@@ -7,8 +7,12 @@ from orchestrator.cli.common import CliError
 from orchestrator.paths import fmu_dir
 
 
+#: the one line `pamcosim --help` shows for this verb
+HELP = "validate FMUs with fmpy (default: every FMU in build/fmus)"
+
+
 def add_parser(sub):
-    p = sub.add_parser("validate", help="validate FMUs with fmpy (default: every FMU in build/fmus)")
+    p = sub.add_parser("validate", help=HELP)
     p.add_argument("fmus", nargs="*", type=Path, help=".fmu files")
     p.set_defaults(handler=run)
 

@@ -44,6 +44,12 @@ from orchestrator.cosim.system import ScenarioError, System
 from orchestrator.signals import Signal
 
 
+#: signals that end a run at the next macro step, with its summary (Ctrl-C; a job scheduler, `timeout`)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: longest wall time recorded rows wait before they are written to results.csv [s]
+FLUSH_INTERVAL_S = 0.25
+
+
 def common_step(steps) -> float:
     """Largest h such that every step is an integer multiple of h (within 1e-9 relative)."""
     h = min(steps)
@@ -186,13 +192,13 @@ class Master:
     def run(self, stop_time: float, recorder: Recorder, start_time: float = 0.0) -> dict:
         """Step from `start_time` to `stop_time` [s], recording every macro step.
 
-        Returns a dict with ``status`` ("completed", "interrupted at t = ...", or
+        Returns a dict with ``status`` ("completed", "interrupted at t = ..." (Ctrl-C),
+        "terminated at t = ... s (SIGTERM)", or
         "error at t = ...: message"), ``end_time_s`` and ``wall_time_s``. Never raises for
         a slave error or Ctrl-C: the caller writes the summary either way.
         """
         h = self.macro_step
         n_steps = int(round((stop_time - start_time) / h))
-        grid = start_time + h * np.arange(n_steps + 1)
         values, previous = self.values, self._previous
         jacobi = self.system.mode == "jacobi"
         # per slave, everything the loop touches, bound once (no attribute lookups per step)
@@ -205,14 +211,17 @@ class Master:
             values[port.output_start:port.output_stop] = slave.get_outputs()
         row_index = self.record_index
         status, t = "completed", start_time
-        # Ctrl-C must not land inside an FMU call (a Python FMU would turn it into fmi2Fatal):
-        # the handler only asks the loop to stop at the next macro step.
+        # Ctrl-C (SIGINT) and SIGTERM (a job scheduler, `timeout`) must not land inside an FMU
+        # call (a Python FMU would turn it into fmi2Fatal): the handler only asks the loop to
+        # stop at the next macro step.
         stop_requested = []
-        previous_handler = None
+        previous_handlers = {}
         if threading.current_thread() is threading.main_thread():
-            previous_handler = signal.signal(signal.SIGINT, lambda *_: stop_requested.append(True))
+            for signum in STOP_SIGNALS:
+                previous_handlers[signum] = signal.signal(signum, lambda number, _: stop_requested.append(number))
         wall_start = time.perf_counter()
         next_progress = wall_start + 1.0
+        next_flush = wall_start + FLUSH_INTERVAL_S
         wall_deadline = math.inf if self.wall_time_limit is None else wall_start + self.wall_time_limit
         pacer, progress = self.pacer, self.progress
         block_time, row_values, block_rows = recorder.block_time, recorder.row_values, len(recorder.row_values)
@@ -223,7 +232,7 @@ class Master:
             pacer.start()
         try:
             for k in range(n_steps):
-                t = grid[k]
+                t = start_time + h * k  # the grid point k (computed, never allocated: memory flat in stop_time)
                 if stop_requested:
                     raise KeyboardInterrupt
                 if jacobi:
@@ -247,7 +256,7 @@ class Master:
                         slave.set_inputs(inputs_from[index])
                         slave.do_step(t, step)
                         values[start:stop] = slave.get_outputs()
-                t = grid[k + 1]
+                t = start_time + h * (k + 1)
                 if fill == block_rows:
                     recorder.write_block(fill)
                     fill = 0
@@ -256,15 +265,22 @@ class Master:
                 fill += 1
                 if pacer is not None:
                     pacer.wait_next()
-                if k % 16 == 0 and time.perf_counter() > wall_deadline:
-                    raise _WallTimeLimitExceeded
+                if k % 16 == 0:
+                    now = time.perf_counter()
+                    if now > wall_deadline:
+                        raise _WallTimeLimitExceeded
+                    if now >= next_flush:  # a slow run: results.csv lags by at most FLUSH_INTERVAL_S
+                        recorder.write_block(fill)
+                        fill = 0
+                        next_flush = now + FLUSH_INTERVAL_S
                 if progress is not None and k % 64 == 0:
                     now = time.perf_counter()
                     if now >= next_progress:
                         progress(t, stop_time)
                         next_progress = now + 0.2
         except KeyboardInterrupt:
-            status = f"interrupted at t = {t:.6g} s"
+            terminated = signal.SIGTERM in stop_requested
+            status = f"terminated at t = {t:.6g} s (SIGTERM)" if terminated else f"interrupted at t = {t:.6g} s"
         except _WallTimeLimitExceeded:
             status = f"error at t = {t:.6g} s: wall-time limit of {self.wall_time_limit:g} s exceeded"
         except (SlaveError, ScenarioError, OSError, ValueError) as error:
@@ -273,8 +289,8 @@ class Master:
             status = f"error at t = {t:.6g} s: {type(error).__name__}: {error}"
         finally:
             recorder.write_block(fill)
-            if previous_handler is not None:
-                signal.signal(signal.SIGINT, previous_handler)
+            for signum, handler in previous_handlers.items():
+                signal.signal(signum, handler)
         wall = time.perf_counter() - wall_start
         if self.progress is not None and wall > 1.0:
             self.progress(t, stop_time)

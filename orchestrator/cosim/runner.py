@@ -9,6 +9,7 @@ import json
 import math
 import platform
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping, Optional
@@ -19,8 +20,10 @@ from orchestrator.cosim import metrics, plots
 from orchestrator.cosim.fmu_slave import FmuSlave
 from orchestrator.cosim.master import Master
 from orchestrator.cosim.recorder import Recorder
+from orchestrator.cosim.run_folder import claim, explain_undefined
 from orchestrator.cosim.slave import Slave, SlaveError
 from orchestrator.cosim.system import ScenarioError, System
+from orchestrator.fmi.values import ParameterValueError, resolve_parameters
 from orchestrator.paths import component_fmu_path
 from orchestrator.signals import Signal
 
@@ -112,6 +115,10 @@ def make_fmu_slaves(system: System, fmu_dir: Path, replace: Mapping[str, Slave])
         if not path.is_file():
             raise SlaveError(f"FMU not found: {path} (run `pamcosim build`)")
         slaves[name] = FmuSlave(name, path, component.step, needed_in[name], needed_out[name])
+        try:
+            component.parameters = resolve_parameters(name, slaves[name].model_description, component.parameters)
+        except ParameterValueError as error:
+            raise ScenarioError(str(error)) from None
     return slaves
 
 
@@ -130,17 +137,36 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
     Errors in the scenario or in slave set-up raise (`ScenarioError`, `SlaveError`) before
     anything runs; errors while running end the run with a status in the summary.
     """
-    from orchestrator.cosim.pacing import RealTimePacer, realtime_scheduling
-
     replace = dict(replace or {})
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     stop = system.stop_time if stop_time is None else float(stop_time)
     if not stop > 0:
         raise ScenarioError(f"stop time must be > 0 s, got {stop}")
     if rt_priority and not (real_time or replace):
         raise ScenarioError("a real-time priority needs a paced run (real time or a HIL rig)")
     slaves = make_fmu_slaves(system, fmu_dir, replace)
+    with ExitStack() as held:
+        try:
+            out_dir = held.enter_context(claim(out_dir))
+        except ScenarioError:
+            _terminate(replace.values())  # a rig's port is open: it goes to its safe state
+            raise
+        return _run_claimed(system, slaves, out_dir, stop, replace, real_time, rt_priority, progress, plot,
+                            wall_time_limit)
+
+
+def _terminate(slaves) -> None:
+    for slave in slaves:
+        try:
+            slave.terminate()
+        except Exception:
+            pass
+
+
+def _run_claimed(system, slaves, out_dir, stop, replace, real_time, rt_priority, progress, plot,
+                 wall_time_limit) -> RunResult:
+    """`run_system` once the slaves exist and `out_dir` is held by this run."""
+    from orchestrator.cosim.pacing import RealTimePacer, realtime_scheduling
+
     pacer = None
     try:
         # the rigs last: a rig's watchdog runs from its handshake, so nothing slow (FMU
@@ -158,11 +184,7 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
         finally:
             recorder.close()
     finally:
-        for slave in slaves.values():
-            try:
-                slave.terminate()
-            except Exception:
-                pass
+        _terminate(slaves.values())
     data = recorder.data()
     refs = [s.name for s in master.recorded_signals]
     signals = {ref: data[:, i + 1] for i, ref in enumerate(refs)}
@@ -193,6 +215,7 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
         statistics = getattr(slave, "statistics", None)
         if callable(statistics):
             summary.setdefault("hil", {})[slave.name] = statistics()
+    explain_undefined(summary)
     (out_dir / "summary.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
     result = RunResult(data[:, 0], signals, units, summary, out_dir)
     if plot and data.shape[0] > 1:

@@ -67,6 +67,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from orchestrator.suggest import did_you_mean, unknown_key_message
+
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 
 #: the FMU of reference sources, and which of its outputs carries a settings unit
@@ -160,8 +162,8 @@ class System:
         """Apply an ``INSTANCE.PARAM`` override (checked against the FMU at build time)."""
         instance, _, parameter = assignment.partition(".")
         if instance not in self.components or not parameter:
-            raise ScenarioError(f"--set {assignment}: unknown instance {instance!r} "
-                                f"(instances: {', '.join(sorted(self.components))})")
+            raise ScenarioError(f"{assignment}: unknown instance {instance!r}{did_you_mean(instance, self.components)} "
+                                f"(instances of {self.name}: {', '.join(sorted(self.components))})")
         self.components[instance].parameters[parameter] = value
 
 
@@ -172,6 +174,36 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+
+
+#: the keys of each level of a scenario file (sources also take their waveform's settings,
+#: which the SignalSource FMU checks as parameters)
+TOP_KEYS = ("description", "stop_time", "mode", "order", "components", "sources", "connections", "tracking",
+            "pressure_tracking", "estimates", "saturation", "plots")
+COMPONENT_KEYS = ("fmu", "step", "parameters", "record")
+TRACKING_KEYS = ("reference", "measured", "control", "after", "overshoot_window", "hold_window")
+PLOT_KEYS = ("file", "title", "signals")
+SECTION_KEYS = ("components", "sources", "tracking", "pressure_tracking", "estimates", "saturation")
+
+#: time units a scenario may give a time in ("5 ms"), as factors to s
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "min": 60.0}
+
+
+def seconds(value, where: str) -> float:
+    """A time [s] given as a number (s) or as text with a unit: ``"5 ms"``, ``"2 s"``."""
+    if isinstance(value, str):
+        number, _, unit = value.strip().partition(" ")
+        unit = unit.strip() or "s"
+        try:
+            if unit not in TIME_UNITS:
+                raise ValueError
+            return float(number) * TIME_UNITS[unit]
+        except ValueError:
+            raise ScenarioError(f"{where}: {value!r} is not a time (a number in s, or e.g. \"5 ms\"; "
+                                f"units: {', '.join(TIME_UNITS)})") from None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{where}: must be a time in s, got {value!r}")
+    return float(value)
 
 
 def _require(table: Mapping, key: str, where: str, kind):
@@ -188,7 +220,12 @@ def _require(table: Mapping, key: str, where: str, kind):
 def parse_system(data: Mapping, name: str, path: Path | None = None) -> System:
     """Turn the parsed TOML of a scenario into a checked `System`."""
     where = f"scenario {name}"
-    stop_time = _require(data, "stop_time", where, float)
+    _check_keys(data, TOP_KEYS, where)
+    for section in SECTION_KEYS:
+        if not isinstance(data.get(section, {}), dict) or not all(isinstance(t, dict)
+                                                                  for t in data.get(section, {}).values()):
+            raise ScenarioError(f"{where}: {section} must hold tables [{section}.NAME]")
+    stop_time = _time(data, "stop_time", where)
     if stop_time <= 0:
         raise ScenarioError(f"{where}: stop_time must be > 0 s, got {stop_time}")
     mode = data.get("mode", "gauss-seidel")
@@ -197,7 +234,10 @@ def parse_system(data: Mapping, name: str, path: Path | None = None) -> System:
     components = {}
     for cname, table in data.get("components", {}).items():
         cwhere = f"{where}: component {cname}"
-        step = _require(table, "step", cwhere, float)
+        _check_keys(table, COMPONENT_KEYS, cwhere)
+        if not isinstance(table.get("parameters", {}), dict):
+            raise ScenarioError(f"{cwhere}: parameters must be a table {{ NAME = VALUE, ... }}")
+        step = _time(table, "step", cwhere)
         if step <= 0:
             raise ScenarioError(f"{cwhere}: step must be > 0 s, got {step}")
         components[cname] = Component(cname, _require(table, "fmu", cwhere, str), step,
@@ -211,7 +251,7 @@ def parse_system(data: Mapping, name: str, path: Path | None = None) -> System:
         if sname in components:
             raise ScenarioError(f"{swhere}: has the name of a component")
         settings = dict(table)
-        step = float(settings.pop("step", default_step))
+        step = seconds(settings.pop("step", default_step), f"{swhere}: step")
         settings.pop("description", None)
         unit = str(settings.get("unit", "1"))
         if unit not in SOURCE_OUTPUT:
@@ -228,14 +268,17 @@ def parse_system(data: Mapping, name: str, path: Path | None = None) -> System:
             raise ScenarioError(f"{where}: a connection must be [\"from\", \"to\"], got {item!r}")
         connections.append((item[0], item[1]))
     plots = [dict(p) for p in data.get("plots", [])]
+    for i, plot in enumerate(plots):
+        _check_keys(plot, PLOT_KEYS, f"{where}: plots[{i}]")
     order = list(data.get("order", []))
     tracking = []
     for group in ("tracking", "pressure_tracking"):
         for tname, table in data.get(group, {}).items():
             twhere = f"{where}: {group}.{tname}"
+            _check_keys(table, TRACKING_KEYS, twhere)
             tracking.append(Tracked(tname, _require(table, "reference", twhere, str),
                                     _require(table, "measured", twhere, str), list(table.get("control", [])),
-                                    _optional_float(table, "after", twhere, 0.0), group,
+                                    _time(table, "after", twhere, 0.0), group,
                                     _window(table, "overshoot_window", twhere),
                                     _window(table, "hold_window", twhere)))
     system = System(name, str(data.get("description", "")), stop_time, mode, components, sources,
@@ -251,6 +294,15 @@ def _optional_float(table: Mapping, key: str, where: str, default):
     return _require(table, key, where, float) if key in table else default
 
 
+def _time(table: Mapping, key: str, where: str, default=None) -> float:
+    """The time `key` of `table` [s] (`seconds`); `default` if absent (None: required)."""
+    if key not in table:
+        if default is None:
+            raise ScenarioError(f"{where}: missing {key!r}")
+        return default
+    return seconds(table[key], f"{where}: {key}")
+
+
 def _window(table: Mapping, key: str, where: str) -> tuple | None:
     window = table.get(key)
     if window is None:
@@ -262,9 +314,9 @@ def _window(table: Mapping, key: str, where: str) -> tuple | None:
 
 
 def _check_keys(table: Mapping, known: tuple, where: str) -> None:
-    unknown = sorted(set(table) - set(known))
-    if unknown:
-        raise ScenarioError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(known)})")
+    message = unknown_key_message(table, known, where)
+    if message:
+        raise ScenarioError(message)
 
 
 def _estimate_section(name: str, table: Mapping, where: str) -> EstimateMetrics:
@@ -287,7 +339,7 @@ def _estimate_section(name: str, table: Mapping, where: str) -> EstimateMetrics:
             raise ScenarioError(f"{where}: settle_tolerance needs a reference (the true values to settle at)")
         if not tolerance > 0:
             raise ScenarioError(f"{where}: settle_tolerance must be > 0, got {tolerance}")
-    return EstimateMetrics(name, list(signals), reference, _optional_float(table, "after", where, 0.0), tolerance)
+    return EstimateMetrics(name, list(signals), reference, _time(table, "after", where, 0.0), tolerance)
 
 
 def _saturation_section(name: str, table: Mapping, where: str) -> SaturationMetrics:
@@ -299,7 +351,7 @@ def _saturation_section(name: str, table: Mapping, where: str) -> SaturationMetr
     if tolerance is not None and not 0 <= tolerance < (high - low) / 2:
         raise ScenarioError(f"{where}: tolerance must be in [0, (high - low)/2), got {tolerance}")
     return SaturationMetrics(name, _require(table, "signal", where, str), low, high,
-                             _optional_float(table, "after", where, 0.0), tolerance)
+                             _time(table, "after", where, 0.0), tolerance)
 
 
 def _canonicalise(system: System) -> None:

@@ -84,6 +84,9 @@ PLANTS = {
     "spring-gear": "orchestrator.hil.plant_adapters:SpringGearArmAdapter",
 }
 
+#: the plant in `PLANTS` that serves each plant FMU's core (``rig-emulator --scenario``)
+PLANT_OF_FMU = {"PamLinkModel": "link", "PamAntagonisticArm": "antagonistic", "PamSpringGearArm": "spring-gear"}
+
 
 def load_plant(spec: str, parameters: dict | None = None) -> PlantAdapter:
     """A plant adapter from a name in `PLANTS` or a ``module:factory`` import path.

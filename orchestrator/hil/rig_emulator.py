@@ -13,7 +13,7 @@ from typing import Sequence
 from orchestrator.cosim.pacing import use_realtime_scheduling
 from orchestrator.hil.faults import FaultSpec
 from orchestrator.hil.link import open_link
-from orchestrator.hil.rig import PLANTS, RigEmulator, load_plant
+from orchestrator.hil.rig import PLANT_OF_FMU, PLANTS, RigEmulator, load_plant
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -23,8 +23,17 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     parser.add_argument(
         "--plant",
-        required=True,
+        default=None,
         help=f"plant to serve: {' | '.join(PLANTS)} | MODULE:FACTORY (a PlantAdapter factory)",
+    )
+    parser.add_argument(
+        "--scenario", default=None, metavar="NAME|FILE",
+        help="serve the plant of this scenario, with its parameters and initial state, pre-positioned there "
+        "(the rig for `pamcosim run NAME --plant-port PORT`; --set adds to its parameters)",
+    )
+    parser.add_argument(
+        "--plant-instance", default="plant", metavar="NAME",
+        help="with --scenario: the component the rig stands for (default: plant)",
     )
     parser.add_argument(
         "--set", dest="plant_parameters", action="append", default=[], metavar="NAME=VALUE",
@@ -83,6 +92,48 @@ def _parse_assignments(assignments: Sequence[str]) -> dict:
     return parameters
 
 
+def _plant_and_parameters(args: argparse.Namespace) -> tuple[str, dict]:
+    """The plant to serve and its parameters [SI]: from --plant, or from the --scenario's
+    plant component (its FMU names the plant; values with units converted with that FMU's
+    unit definitions), then --set."""
+    given = _parse_assignments(args.plant_parameters)
+    if not args.scenario:
+        if not args.plant:
+            raise ValueError("give --plant PLANT or --scenario NAME")
+        return args.plant, given
+    from orchestrator.cosim.system import ScenarioError, load_scenario
+
+    try:
+        component = load_scenario(args.scenario).components.get(args.plant_instance)
+    except ScenarioError as error:
+        raise ValueError(str(error)) from None
+    if component is None:
+        raise ValueError(f"--scenario {args.scenario}: no component {args.plant_instance!r} (--plant-instance)")
+    plant = PLANT_OF_FMU.get(component.fmu)
+    if plant is None:
+        raise ValueError(f"--scenario {args.scenario}: {args.plant_instance} is a {component.fmu}, which no "
+                         f"emulated plant serves (plants: {', '.join(PLANT_OF_FMU)})")
+    if args.plant and args.plant != plant:
+        raise ValueError(f"--plant {args.plant}: scenario {args.scenario}'s {args.plant_instance} is {plant}")
+    parameters = {**component.parameters, **given}
+    if any(isinstance(v, str) for v in parameters.values()):
+        parameters = _resolve_units(component.fmu, args.plant_instance, parameters)
+    return plant, parameters
+
+
+def _resolve_units(fmu: str, instance: str, parameters: dict) -> dict:
+    """`parameters` with values such as "123 deg" in SI, by the unit definitions of the built FMU."""
+    from orchestrator.fmi.model_description import FmuDescription
+    from orchestrator.fmi.values import resolve_parameters
+    from orchestrator.paths import component_fmu_path, fmu_dir
+
+    path = component_fmu_path(fmu, fmu_dir())
+    if not path.is_file():
+        raise ValueError(f"values with units need the FMU's unit definitions: {path} not found "
+                         "(run `pamcosim build`)")
+    return resolve_parameters(instance, FmuDescription(path).model_description, parameters)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Serve a plant until SIGINT/SIGTERM; print the device on the first stdout line."""
     return run(build_parser().parse_args(argv))
@@ -91,7 +142,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run with parsed options (see `build_parser`); returns the exit status."""
     try:
-        plant = load_plant(args.plant, _parse_assignments(args.plant_parameters))
+        name, parameters = _plant_and_parameters(args)
+        plant = load_plant(name, parameters)
         link = open_link(args.port)
         emulator = RigEmulator(
             plant,
@@ -100,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
             watchdog_periods=args.watchdog_periods,
             latency_s=args.latency * 1e-3,
             boot_s=args.boot_time,
-            pre_positioned=args.pre_positioned,
+            pre_positioned=args.pre_positioned or bool(args.scenario),
             faults=args.fault,
             seed=args.seed,
         )
@@ -117,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(signum, lambda *_: stop.set())
     print(link.device, flush=True)
     emulator.report(
-        "ready", device=link.device, plant=args.plant, schema_hash=f"0x{emulator.schema.hash:08X}"
+        "ready", device=link.device, plant=name, schema_hash=f"0x{emulator.schema.hash:08X}"
     )
     try:
         emulator.serve(stop)
