@@ -39,7 +39,7 @@ def add_parser(sub):
 
 
 def print_summary(summary: dict, out_dir: Path) -> None:
-    from orchestrator.cosim.runner import scalar_metrics
+    from orchestrator.cosim.metrics import scalar_metrics
 
     print(f"scenario: {summary['scenario']}  status: {summary['status']}")
     print(f"simulated {summary['end_time_s']:.3f} s in {summary['wall_time_s']:.3f} s wall "
@@ -48,9 +48,11 @@ def print_summary(summary: dict, out_dir: Path) -> None:
     lines: dict = {}
     for column, value in scalar_metrics(summary).items():
         entry, _, key = column.rpartition(".")
-        lines.setdefault(entry, []).append(f"{key} = {value:.4g}")
+        lines.setdefault(entry, []).append(f"{key} = {value:.4g}" if value == value else f"{key}: no value")
     for entry, numbers in lines.items():
-        print(f"  {entry}: {', '.join(numbers)}")
+        group, _, name = entry.partition(".")
+        reason = summary[group][name].get("undefined", {}).get("reason")
+        print(f"  {entry}: {', '.join(numbers)}" + (f" ({reason})" if reason else ""))
     print(f"results: {out_dir / 'results.csv'}, {out_dir / 'summary.json'}")
 
 
