@@ -52,7 +52,10 @@ def print_summary(summary: dict, out_dir: Path) -> None:
     for entry, numbers in lines.items():
         group, _, name = entry.partition(".")
         reason = summary[group][name].get("undefined", {}).get("reason")
-        print(f"  {entry}: {', '.join(numbers)}" + (f" ({reason})" if reason else ""))
+        if reason and all(n.endswith(": no value") for n in numbers):
+            print(f"  {entry}: no values: {reason}")
+        else:
+            print(f"  {entry}: {', '.join(numbers)}" + (f" ({reason})" if reason else ""))
     print(f"results: {out_dir / 'results.csv'}, {out_dir / 'summary.json'}")
 
 
@@ -64,19 +67,19 @@ def run(args) -> int:
 
     from orchestrator.interop.ssp import read_ssp, remove_extraction
 
+    if args.stop_time is not None and not args.stop_time > 0:
+        raise CliError(f"--stop-time must be > 0 s, got {args.stop_time}")
     try:
         system = read_ssp(Path(args.scenario)) if args.scenario.endswith(".ssp") else load_scenario(args.scenario)
     except ScenarioError as error:
         raise CliError(str(error)) from None
-    apply_overrides(system, args.assignments, args.params)
-    if args.stop_time is not None and not args.stop_time > 0:
-        raise CliError(f"--stop-time must be > 0 s, got {args.stop_time}")
-    check_rt_priority(args.rt_priority, paced=args.real_time or bool(args.plant_port))
     out_dir = args.out or Path("runs") / system.name
     fmus = args.fmu_dir or fmu_dir()
     replace = {}
     bar = ProgressBar()
-    try:
+    try:  # from here on, an SSP's extracted FMUs are removed however the command ends
+        apply_overrides(system, args.assignments, args.params)
+        check_rt_priority(args.rt_priority, paced=args.real_time or bool(args.plant_port))
         if args.plant_port:
             replace[args.plant_instance] = hil_plant(system, args.plant_instance, args.plant_port, fmus,
                                                      args.handshake_timeout)

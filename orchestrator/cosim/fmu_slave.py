@@ -75,9 +75,12 @@ class FmuSlave(Slave):
         if not step_size > 0:
             raise SlaveError(f"{name}: communication step must be > 0 s, got {step_size!r}")
         self.step_size = float(step_size)
-        check_archive(self.path)
-        self.description = FmuDescription(self.path)
-        self.model_description = self.description.model_description
+        try:  # a damaged or hostile file is refused here, naming it, before anything is extracted
+            check_archive(self.path)
+            self.description = FmuDescription(self.path)
+            self.model_description = self.description.model_description
+        except Exception as error:  # fmpy raises several kinds for an unreadable model description
+            raise SlaveError(f"{name}: {self.path} is not a usable FMU: {error}") from None
         self.variables = self.description.variables
         reals = [v for v in self.model_description.modelVariables if v.type == "Real"]
         in_names = list(inputs) if inputs is not None else [v.name for v in reals if v.causality == "input"]

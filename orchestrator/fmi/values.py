@@ -104,7 +104,7 @@ def resolve_parameters(instance: str, model_description, parameters: Mapping) ->
         variable = variables.get(name)
         if variable is None or variable.causality not in ("parameter", "input"):
             hint = did_you_mean(name, settable) or f" (parameters: {', '.join(settable)})"
-            raise ParameterValueError(f"{where}: unknown parameter{hint}")
+            raise ParameterValueError(f"{instance}: unknown parameter {name!r}{hint}")
         if variable.type == "Real":
             value = to_si(where, variable, value, units)
             _check_range(where, variable, value, units)

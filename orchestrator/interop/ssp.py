@@ -159,10 +159,24 @@ def read_ssp(path: Path, extract_to: Path | None = None) -> System:
     if problems:
         raise ScenarioError(f"{path}: {problems[0]}")
     folder = Path(extract_to) if extract_to else Path(tempfile.mkdtemp(prefix="pamcosim_ssp_"))
-    with zipfile.ZipFile(path) as archive:
-        archive.extractall(folder)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            archive.extractall(folder)
+        return _system_of(path, folder)
+    except Exception as error:  # nothing extracted outlives a refused archive
+        if extract_to is None:
+            shutil.rmtree(folder, ignore_errors=True)
+        if isinstance(error, ScenarioError):
+            raise
+        raise ScenarioError(f"{path}: unreadable SSP archive: {type(error).__name__}: {error}") from None
+
+
+def _system_of(path: Path, folder: Path) -> System:
+    """The `System` of the SSD extracted into `folder`."""
     root = ET.parse(folder / "SystemStructure.ssd").getroot()
     ssd_system = root.find(_q(SSD, "System"))
+    if ssd_system is None or ssd_system.find(_q(SSD, "Elements")) is None:
+        raise ScenarioError(f"{path}: SystemStructure.ssd has no <System> with <Elements> (no components)")
     extra = {}
     ann = root.find(f"{_q(SSD, 'Annotations')}/{_q(SSC, 'Annotation')}[@type='{ANNOTATION_TYPE}']")
     if ann is not None:
