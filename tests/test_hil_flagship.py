@@ -1,56 +1,55 @@
 """The flagship scenario against the rig emulator on a real pseudo-terminal, in real time:
-`pamcosim run pdff-spring-gear --plant-port PORT --stop-time 5` tracks like the simulation."""
+the README's two-command HIL recipe, run exactly as written there, tracks like the simulation."""
 from __future__ import annotations
 
 import json
 import os
 import subprocess
 import sys
-import tomllib
 
 import pytest
 
-from orchestrator.cosim.system import scenario_path
+from tests.readme_commands import as_subprocess, readme_commands
+from tests.realtime_support import PACED_PRIORITY
+
+#: the README's placeholder for the device the emulator prints
+DEVICE = "/dev/pts/N"
 
 
-def plant_settings():
-    """The scenario's plant parameters, given to the emulator (a rig has its own)."""
-    data = tomllib.loads(scenario_path("pdff-spring-gear").read_text())
-    return [f"{k}={v!r}" for k, v in data["components"]["plant"]["parameters"].items()]
+def without_rt_priority(arguments: list[str]) -> list[str]:
+    """`arguments` without ``--rt-priority P``, as the README says to do where SCHED_FIFO is refused."""
+    if "--rt-priority" not in arguments:
+        return arguments
+    i = arguments.index("--rt-priority")
+    return arguments[:i] + arguments[i + 2:]
 
 
-@pytest.fixture
-def emulator(rig_rt_priority_args):
-    """A spring-gear rig set up at the scenario's start (pre-positioned: held there until the
-    first COMMAND, as its operator would charge and place it), on a pseudo-terminal."""
-    args = [sys.executable, "-m", "orchestrator.cli", "rig-emulator", "--plant", "spring-gear", "--port", "pty",
-            "--watchdog-periods", "20", "--pre-positioned", *rig_rt_priority_args]
-    for setting in plant_settings():
-        args += ["--set", setting]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    port = proc.stdout.readline().strip()
-    assert port.startswith("/dev/"), proc.stderr.read()
-    yield port
-    proc.terminate()
-    proc.wait(timeout=10)
+def run_cli(*argv, env, cwd):
+    return subprocess.run(as_subprocess(list(argv)), env=env, capture_output=True, text=True, timeout=120, cwd=cwd)
 
 
-def run_cli(*argv, env):
-    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *argv], env=env, capture_output=True,
-                          text=True, timeout=120)
-
-
-def test_flagship_against_the_rig_emulator_tracks_like_the_simulation(fmu_dir, tmp_path, emulator,
-                                                                      rt_priority_args):
+def test_readme_hil_recipe_tracks_like_the_simulation(fmu_dir, tmp_path):
+    emulator_args, run_args = readme_commands("**Without a rig: the HIL recipe.**")
+    assert emulator_args[0] == "rig-emulator" and run_args[0] == "run" and DEVICE in run_args
+    if not PACED_PRIORITY:  # the README: without the privilege, leave --rt-priority out
+        emulator_args, run_args = without_rt_priority(emulator_args), without_rt_priority(run_args)
     env = dict(os.environ, PAMCOSIM_FMU_DIR=str(fmu_dir))
-    simulated = run_cli("run", "pdff-spring-gear", "--stop-time", "5", "--out", str(tmp_path / "sim"),
-                        "--no-plots", env=env)
-    assert simulated.returncode == 0, simulated.stdout + simulated.stderr
-    hil = run_cli("run", "pdff-spring-gear", "--plant-port", emulator, "--stop-time", "5",
-                  "--out", str(tmp_path / "hil"), "--no-plots", *rt_priority_args, env=env)
+    emulator = subprocess.Popen(as_subprocess(emulator_args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, env=env, cwd=tmp_path)
+    try:
+        device = emulator.stdout.readline().strip()
+        assert device.startswith("/dev/"), emulator.stderr.read()
+        hil = run_cli(*[device if word == DEVICE else word for word in run_args], env=env, cwd=tmp_path)
+    finally:
+        emulator.terminate()
+        emulator.wait(timeout=10)
     assert hil.returncode == 0, hil.stdout + hil.stderr
+    # the simulated run the README compares with
+    simulated = run_cli("run", "pdff-spring-gear", "--stop-time", "5", "--out", "sim", "--no-plots", env=env,
+                        cwd=tmp_path)
+    assert simulated.returncode == 0, simulated.stdout + simulated.stderr
     sim = json.loads((tmp_path / "sim" / "summary.json").read_text())
-    real = json.loads((tmp_path / "hil" / "summary.json").read_text())
+    real = json.loads((tmp_path / "runs" / "pdff-spring-gear" / "summary.json").read_text())
     assert real["status"] == "completed" and real["replaced_by_hil"] == ["plant"]
     assert real["end_time_s"] == pytest.approx(5.0)
     assert real["real_time"]["periods"] == 1000  # paced: one pacer period per macro step
@@ -68,7 +67,8 @@ def test_identification_experiment_runs_on_the_rig(fmu_dir, tmp_path, rt_priorit
         port = proc.stdout.readline().strip()
         env = dict(os.environ, PAMCOSIM_FMU_DIR=str(fmu_dir))
         done = run_cli("identify", "--plant", "link", "--joint", "1", "--duration", "4", "--methods", "ls_arx",
-                       "oe_arx", "--plant-port", port, "--out", str(tmp_path), *rt_priority_args, env=env)
+                       "oe_arx", "--plant-port", port, "--out", str(tmp_path), *rt_priority_args, env=env,
+                       cwd=tmp_path)
     finally:
         proc.terminate()
         proc.wait(timeout=10)

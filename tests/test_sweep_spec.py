@@ -114,7 +114,7 @@ def test_study_files_load_and_expand():
 def test_bad_study_file_names_the_key(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('scenario = "pdff-spring-gear"\ngird = { "c.kp" = [1] }\n')
-    with pytest.raises(SweepSpecError, match="unknown keys gird"):
+    with pytest.raises(SweepSpecError, match=r"unknown key 'gird' \(did you mean 'grid'\?\)"):
         load_study(str(bad))
 
 

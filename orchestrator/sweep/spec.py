@@ -38,6 +38,8 @@ import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from orchestrator.suggest import unknown_key_message
 import numpy as np
 
 from orchestrator.cosim.system import SCENARIO_DIR, named_toml, parse_value
@@ -281,11 +283,14 @@ def load_study(name_or_path: str) -> SweepSpec:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as error:
         raise SweepSpecError(f"{path}: malformed TOML: {error}") from None
-    known = {"description", "scenario", "stop_time", "run_timeout", "samples", "seed", "plot_metrics", "set", "grid",
-             "random"}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise SweepSpecError(f"{where}: unknown keys {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    known = ("description", "scenario", "stop_time", "run_timeout", "samples", "seed", "plot_metrics", "set", "grid",
+             "random")
+    message = unknown_key_message(data, known, where)
+    if message:
+        raise SweepSpecError(message)
+    for table in ("set", "grid", "random"):
+        if not isinstance(data.get(table, {}), dict):
+            raise SweepSpecError(f"{where}: {table} must be a table [{table}] of \"INSTANCE.PARAM\" = ...")
     if not isinstance(data.get("scenario"), str):
         raise SweepSpecError(f"{where}: missing scenario = \"NAME\"")
     grid = []
