@@ -42,10 +42,21 @@ def version() -> str:
         return "unknown (not installed)"
 
 
+class VersionAction(argparse.Action):
+    """``--version``: looks the version up only when asked (importlib.metadata is slow to import)."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, help="show the version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"pamcosim {version()}")
+        parser.exit()
+
+
 def make_parser(verbs=None) -> argparse.ArgumentParser:
     """The parser; the subparsers of `verbs` (default: all) in full, the others as their help line."""
     parser = argparse.ArgumentParser(prog="pamcosim", description=DESCRIPTION)
-    parser.add_argument("--version", action="version", version=f"pamcosim {version()}")
+    parser.add_argument("--version", action=VersionAction)
     sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
     for name, verb in VERBS.items():
         if verbs is None or name in verbs:

@@ -7,10 +7,8 @@ matplotlib at module level.
 from __future__ import annotations
 
 import sys
-import tomllib
 from pathlib import Path
 
-from orchestrator.cosim.system import parse_value
 from orchestrator.paths import component_fmu_path
 
 
@@ -41,8 +39,12 @@ def check_rt_priority(priority: int, paced: bool) -> None:
 def read_overrides(assignments, param_files, origins: dict | None = None) -> dict:
     """``--params`` files then ``--set`` assignments, as ``{"INSTANCE.PARAM": value}`` in order;
     `origins` (if given) gets where each came from (``--set ...``, ``--params FILE``)."""
+    from orchestrator.cosim.system import parse_value
+
     overrides = {}
     origins = {} if origins is None else origins
+    import tomllib
+
     for file in param_files:
         if not file.is_file():
             raise CliError(f"--params: file not found: {file}")
