@@ -1,5 +1,5 @@
 # pam-cosim: the two commands of the README.
-#   make run   - create .venv if missing, install, build the FMUs, run the default scenario
+#   make run   - create .venv if missing, install, build the FMUs whose sources changed, run the default scenario
 #   make test  - create/update .venv, install, build the FMUs, run the whole test suite
 PYTHON ?= python3.11
 VENV := .venv
@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 venv: $(STAMP)
 
 build: venv
-	$(BIN)/pamcosim build
+	$(BIN)/pamcosim build --changed
 
 run: build
 	$(BIN)/pamcosim run --out runs/default

@@ -15,6 +15,8 @@ def add_parser(sub):
     p = sub.add_parser("build", help=HELP)
     p.add_argument("names", nargs="*", help="FMU model names (default: all)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: build/fmus)")
+    p.add_argument("--changed", action="store_true",
+                   help="rebuild only the FMUs whose sources changed since they were built (content stamps)")
     p.set_defaults(handler=run)
 
 
@@ -22,10 +24,11 @@ def run(args) -> int:
     from orchestrator.interop.fmu_build import build_all
 
     out = args.out or fmu_dir()
+    skipped: list = []
     try:
-        paths = build_all(out, args.names or None)
+        paths = build_all(out, args.names or None, force=not args.changed, skipped=skipped)
     except KeyError as error:
         raise CliError(error.args[0]) from None
     for path in paths:
-        print(path)
+        print(f"{path} (up to date)" if path in skipped else path)
     return 0

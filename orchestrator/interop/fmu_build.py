@@ -304,13 +304,51 @@ def check_unique_scripts(sources: Sequence[FmuSource]) -> None:
         raise ValueError(f"wrapper script names must be unique across FMUs: {', '.join(duplicates)}")
 
 
+#: where `build_all` keeps the content stamp of each FMU it built (beside the FMUs)
+STAMP_DIR = ".stamps"
+
+
+def content_stamp(source: FmuSource) -> str:
+    """SHA-256 of everything an FMU is built from: the bundled `fmus` files and the wrapper
+    script, its documentation, the model reference, this builder and the pythonfmu version."""
+    from importlib.metadata import version
+
+    plan = bundle(source)
+    digest = hashlib.sha256(f"{source.model_name}\0{version('pythonfmu')}\0{plan.package}".encode())
+    narrative = source.script_path.parent / "documentation" / f"{source.model_name}.html"
+    for path in (source.script_path, narrative, MODEL_REFERENCE, Path(__file__)):
+        digest.update(str(path.name).encode() + b"\0" + (path.read_bytes() if path.is_file() else b""))
+    for relative in plan.files:
+        digest.update(str(relative).encode() + b"\0" + (FMUS_DIR / relative).read_bytes())
+    return digest.hexdigest()
+
+
 def build_all(dest_dir: Path, names: Optional[Iterable[str]] = None,
-              catalog: Sequence[FmuSource] = CATALOG) -> list[Path]:
-    """Build every FMU of `catalog` (or those in `names`) into `dest_dir`."""
+              catalog: Sequence[FmuSource] = CATALOG, force: bool = True,
+              skipped: Optional[list] = None) -> list[Path]:
+    """Build every FMU of `catalog` (or those in `names`) into `dest_dir`. With `force`
+    False, an FMU whose content stamp (`content_stamp`) matches the one recorded when it was
+    built is left as it is (its path is appended to `skipped`, if given)."""
     check_unique_scripts(catalog)
     wanted = set(names) if names else None
     if wanted:
         unknown = wanted - {s.model_name for s in catalog}
         if unknown:
             raise KeyError(f"unknown FMU(s): {', '.join(sorted(unknown))}")
-    return [build_fmu(s, dest_dir) for s in catalog if wanted is None or s.model_name in wanted]
+    paths = []
+    for source in catalog:
+        if wanted is not None and source.model_name not in wanted:
+            continue
+        fmu = Path(dest_dir) / f"{source.model_name}.fmu"
+        stamp_file = Path(dest_dir) / STAMP_DIR / f"{source.model_name}.sha256"
+        stamp = content_stamp(source)
+        if not force and fmu.is_file() and stamp_file.is_file() and stamp_file.read_text().strip() == stamp:
+            if skipped is not None:
+                skipped.append(fmu)
+            paths.append(fmu)
+            continue
+        stamp_file.unlink(missing_ok=True)
+        paths.append(build_fmu(source, Path(dest_dir)))
+        stamp_file.parent.mkdir(parents=True, exist_ok=True)
+        stamp_file.write_text(stamp + "\n")
+    return paths
