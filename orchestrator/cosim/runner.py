@@ -212,7 +212,8 @@ def write_plots(system: System, result: RunResult) -> list[Path]:
     for spec in system.plots:
         series = [(result.units[r], plots.display(result.units[r], result.signals[r])) for r in spec["signals"]]
         figures.append(plots.signals_figure(result.out_dir / spec.get("file", "signals.png"),
-                                            spec.get("title", system.name), t, series))
+                                            plots.fill_title(spec.get("title", system.name), system), t, series,
+                                            spec.get("style", "lines")))
     if not figures:
         series = [(result.units[r], plots.display(result.units[r], result.signals[r])) for r in result.signals]
         figures.append(plots.signals_figure(result.out_dir / "signals.png", system.name, t, series))

@@ -47,8 +47,14 @@ A scenario is a TOML file (``orchestrator/scenarios/<name>.toml``), declarative 
 
     [[plots]]                   # extra figures
     file = "estimates.png"
-    title = "..."
+    title = "..."               # {INSTANCE.PARAM} is replaced by the value the run used
     signals = ["controller.a1_estimate", ...]
+    style = "lines"             # or "steps": one step trace per signal (duty cycles)
+
+Times (``stop_time``, ``step``, ``after``) are numbers in s or text with a unit (``"5 ms"``);
+parameter values are numbers in the FMU's unit (SI) or text with one of the units the FMU
+defines for that parameter (``"123 deg"``, ``"6 bar"``, `orchestrator.fmi.values`). Every
+key at every level is checked: a misspelt one is refused with a did-you-mean.
 
 Every metrics section computes over the samples with t >= `after` to the end of the run,
 in the signals' display units (those of results.csv); the definitions are in
@@ -182,7 +188,9 @@ TOP_KEYS = ("description", "stop_time", "mode", "order", "components", "sources"
             "pressure_tracking", "estimates", "saturation", "plots")
 COMPONENT_KEYS = ("fmu", "step", "parameters", "record")
 TRACKING_KEYS = ("reference", "measured", "control", "after", "overshoot_window", "hold_window")
-PLOT_KEYS = ("file", "title", "signals")
+PLOT_KEYS = ("file", "title", "signals", "style")
+#: how a figure draws its signals (`orchestrator.cosim.plots.signals_figure`)
+PLOT_STYLES = ("lines", "steps")
 SECTION_KEYS = ("components", "sources", "tracking", "pressure_tracking", "estimates", "saturation")
 
 #: time units a scenario may give a time in ("5 ms"), as factors to s
@@ -270,6 +278,9 @@ def parse_system(data: Mapping, name: str, path: Path | None = None) -> System:
     plots = [dict(p) for p in data.get("plots", [])]
     for i, plot in enumerate(plots):
         _check_keys(plot, PLOT_KEYS, f"{where}: plots[{i}]")
+        if plot.get("style", "lines") not in PLOT_STYLES:
+            raise ScenarioError(f"{where}: plots[{i}]: style must be one of {', '.join(PLOT_STYLES)}, "
+                                f"got {plot['style']!r}")
     order = list(data.get("order", []))
     tracking = []
     for group in ("tracking", "pressure_tracking"):
