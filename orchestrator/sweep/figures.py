@@ -22,6 +22,41 @@ from matplotlib.colors import LogNorm, Normalize
 from orchestrator.cosim.plots import plt  # the Agg backend is set there
 
 
+#: readable names of the summary's metric keys (without their unit suffix)
+METRIC_NAMES = {"rmse": "RMSE", "max_abs_error": "max |error|", "overshoot_pct": "overshoot [%]",
+                "hold_mean_error": "mean error over the hold", "hold_max_abs_error": "max |error| over the hold",
+                "parameter_rms_deviation": "parameter RMS deviation", "max_abs_deviation": "max |deviation|",
+                "relative_error_final": "final relative error [-]", "relative_error_max": "max relative error [-]",
+                "settling_time_s": "settling time [s]", "saturated_fraction": "saturated fraction [-]",
+                "total_variation": "total variation"}
+
+
+
+def metric_label(metric: str) -> str:
+    """``"tracking.joint1.rmse_deg"`` -> ``"joint1 tracking: RMSE [deg]"`` (unknown keys as they are)."""
+    group, _, rest = metric.partition(".")
+    name, _, key = rest.rpartition(".")
+    if not name:
+        return metric
+    if key in METRIC_NAMES:
+        quantity = METRIC_NAMES[key]
+    else:
+        base, _, unit = key.rpartition("_")
+        if base not in METRIC_NAMES:
+            return metric
+        quantity = f"{METRIC_NAMES[base]} [{unit}]"
+    return f"{name} {group.replace('_', ' ')}: {quantity}"
+
+
+def axis_positions(spec, axis) -> tuple[list, str]:
+    """The grid values of `axis` as the figures show them, and the axis label (its
+    ``axis_scale`` unit when the study gives one)."""
+    if axis.label in spec.axis_scale and _numeric(axis.values):
+        per, unit = spec.axis_scale[axis.label]
+        return [v / per for v in axis.values], f"{axis.label} [{unit}]"
+    return list(axis.values), axis.label
+
+
 def default_metrics(columns: list) -> list:
     return [c for c in columns if ".rmse_" in c or c.endswith(".saturated_fraction")] or list(columns)
 
@@ -47,9 +82,10 @@ def _metric_values(rows: list, metric: str) -> np.ndarray:
 def line_figure(path: Path, spec, rows: list, metric: str) -> Path:
     axis = spec.grid[0]
     values = _metric_values(rows, metric)
-    positions = list(axis.values) if _numeric(axis.values) else list(range(len(axis.values)))
+    shown, axis_label = axis_positions(spec, axis)
+    positions = shown if _numeric(axis.values) else list(range(len(axis.values)))
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
-    ax.plot(positions, values, "o-", color="tab:blue", label=metric)
+    ax.plot(positions, values, "o-", color="tab:blue", label=metric_label(metric))
     failed = [p for p, row in zip(positions, rows) if row["status"] == "failed"]
     if failed:
         low = np.nanmin(values) if np.isfinite(values).any() else 0.0
@@ -58,11 +94,11 @@ def line_figure(path: Path, spec, rows: list, metric: str) -> Path:
         ax.set_xticks(positions, [str(v) for v in axis.values])
     if _wide_positive(values):
         ax.set_yscale("log")
-    ax.set_xlabel(axis.label)
-    ax.set_ylabel(metric)
-    ax.set_title(f"{spec.study or spec.scenario}: {metric}", fontsize=10)
+    ax.set_xlabel(axis_label)
+    ax.set_ylabel(metric_label(metric))
+    ax.set_title(f"{spec.study or spec.scenario}: {metric_label(metric)}", fontsize=10)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -87,12 +123,13 @@ def heat_map(path: Path, spec, rows: list, metric: str) -> Path:
             elif math.isfinite(values[i, j]):
                 ax.text(j, i, f"{values[i, j]:.3g}", ha="center", va="center", fontsize=7,
                         color="white" if norm and norm(values[i, j]) < 0.5 else "black")
-    ax.set_xticks(range(shape[1]), [f"{v:g}" if _numeric([v]) else str(v) for v in second.values])
-    ax.set_yticks(range(shape[0]), [f"{v:g}" if _numeric([v]) else str(v) for v in first.values])
-    ax.set_xlabel(second.label)
-    ax.set_ylabel(first.label)
-    ax.set_title(f"{spec.study or spec.scenario}: {metric}", fontsize=10)
-    fig.colorbar(image, ax=ax, label=metric)
+    (x_values, x_label), (y_values, y_label) = axis_positions(spec, second), axis_positions(spec, first)
+    ax.set_xticks(range(shape[1]), [f"{v:g}" if _numeric([v]) else str(v) for v in x_values])
+    ax.set_yticks(range(shape[0]), [f"{v:g}" if _numeric([v]) else str(v) for v in y_values])
+    ax.set_xlabel(x_label)
+    ax.set_ylabel(y_label)
+    ax.set_title(f"{spec.study or spec.scenario}: {metric_label(metric)}", fontsize=10)
+    fig.colorbar(image, ax=ax, label=metric_label(metric))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -109,9 +146,9 @@ def histogram(path: Path, spec, rows: list, metric: str) -> Path:
         ax.axvline(median, color="k", ls="--", lw=1, label=f"median {median:.3g}")
         ax.axvspan(low, high, color="tab:orange", alpha=0.15, label=f"5-95 % {low:.3g} - {high:.3g}")
         ax.legend(fontsize=8)
-    ax.set_xlabel(metric)
+    ax.set_xlabel(metric_label(metric))
     ax.set_ylabel("runs")
-    ax.set_title(f"{spec.study or spec.scenario}: {metric} over {finite.size} completed runs"
+    ax.set_title(f"{spec.study or spec.scenario}: {metric_label(metric)} over {finite.size} completed runs"
                  + (f" ({failed} failed)" if failed else ""), fontsize=10)
     ax.grid(True, alpha=0.3)
     fig.savefig(path, dpi=110)
@@ -140,8 +177,9 @@ def scatter_figure(path: Path, spec, rows: list, metric: str) -> Path:
     for ax in axes.flat[count:]:
         ax.set_visible(False)
     for ax in axes[:, 0]:
-        ax.set_ylabel(metric, fontsize=8)
-    fig.suptitle(f"{spec.study or spec.scenario}: {metric} against each random parameter", fontsize=10)
+        ax.set_ylabel(metric_label(metric), fontsize=8)
+    fig.suptitle(f"{spec.study or spec.scenario}: {metric_label(metric)} against each random parameter",
+                 fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -21,6 +21,8 @@ A study file (``orchestrator/scenarios/studies/NAME.toml``) holds the same in TO
     samples = 20                        # random draws (default 10)
     seed = 1                            # default 0
     plot_metrics = ["tracking.joint1.rmse_deg"]   # optional: the metrics plotted
+    [axis_scale]                        # optional: a grid axis shown in another unit in the figures
+    "controller.rls_dead_zone" = { per = 0.000436, unit = "encoder counts" }
     [set]                               # optional fixed overrides
     "controller.parameter_set" = "tuned"
     [grid]
@@ -200,6 +202,9 @@ class SweepSpec:
     plot_metrics: list = field(default_factory=list)
     study: str | None = None
     description: str = ""
+    #: grid axis label -> (size of one display unit in the parameter's unit, display unit name):
+    #: how the figures show that axis (a dead zone in encoder counts instead of rad)
+    axis_scale: dict = field(default_factory=dict)
 
     def check(self) -> None:
         targets = [t for axis in self.grid for t in axis.targets] + [r.target for r in self.random]
@@ -284,7 +289,7 @@ def load_study(name_or_path: str) -> SweepSpec:
     except tomllib.TOMLDecodeError as error:
         raise SweepSpecError(f"{path}: malformed TOML: {error}") from None
     known = ("description", "scenario", "stop_time", "run_timeout", "samples", "seed", "plot_metrics", "set", "grid",
-             "random")
+             "random", "axis_scale")
     message = unknown_key_message(data, known, where)
     if message:
         raise SweepSpecError(message)
@@ -314,9 +319,19 @@ def load_study(name_or_path: str) -> SweepSpec:
     fixed = data.get("set", {})
     for target in fixed:
         _parse_targets(target, f"{where}: set {target!r}")
+    axis_scale = {}
+    for label, scale in data.get("axis_scale", {}).items():
+        scale_where = f"{where}: axis_scale {label!r}"
+        if label not in {axis.label for axis in grid}:
+            raise SweepSpecError(f"{scale_where}: not a grid axis (axes: {', '.join(a.label for a in grid)})")
+        message = unknown_key_message(scale, ("per", "unit"), scale_where) if isinstance(scale, dict) else None
+        if not isinstance(scale, dict) or message or not isinstance(scale.get("per"), (int, float)) \
+                or not scale["per"] > 0 or not isinstance(scale.get("unit"), str):
+            raise SweepSpecError(message or f"{scale_where}: expected {{ per = SIZE > 0, unit = \"NAME\" }}")
+        axis_scale[label] = (float(scale["per"]), scale["unit"])
     return SweepSpec(scenario=data["scenario"], grid=grid, random=random, samples=data.get("samples"),
                      seed=data.get("seed", 0), fixed=dict(fixed),
                      stop_time=float(data["stop_time"]) if "stop_time" in data else None,
                      run_timeout=float(data["run_timeout"]) if "run_timeout" in data else None,
                      plot_metrics=list(data.get("plot_metrics", [])), study=path.stem,
-                     description=data.get("description", ""))
+                     description=data.get("description", ""), axis_scale=axis_scale)
