@@ -14,6 +14,7 @@ import tempfile
 import time
 import tomllib
 import zipfile
+from pathlib import Path
 
 import pytest
 
@@ -259,3 +260,58 @@ def test_the_readme_identify_then_run_recipe_works_as_written(env_fmus, tmp_path
                              if src == "arm.joint1_angle" and system.components[dst.partition(".")[0]].fmu
                              == "StrPpController"] == ["controller1"]
     assert summary["parameters"]["controller1"] == {**summary["parameters"]["controller1"], **emitted["controller1"]}
+
+
+def test_progress_is_a_bar_on_a_terminal_and_plain_lines_in_a_log():
+    import io
+
+    from orchestrator.cli.common import ProgressBar
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    log, terminal = io.StringIO(), Terminal()
+    for stream in (log, terminal):
+        bar = ProgressBar(stream)
+        for t in (0.5, 1.0, 5.0, 9.9, 10.0):
+            bar(t, 10.0)
+        bar.close()
+    assert "\r" not in log.getvalue()
+    # a line when the run crosses into a new tenth: at 1, 5, 9.9 and 10 s of 10 s, not at 0.5 s
+    assert log.getvalue().splitlines() == ["progress: 1.00/10.00 s", "progress: 5.00/10.00 s",
+                                           "progress: 9.90/10.00 s", "progress: 10.00/10.00 s"]
+    assert terminal.getvalue().count("\r") == 5 and terminal.getvalue().endswith("\n")
+
+
+def test_titles_use_the_parameters_of_the_run_and_metrics_read_as_words():
+    from orchestrator.cosim.plots import fill_title
+    from orchestrator.sweep.figures import metric_label
+
+    system = load_scenario("link-prbs")
+    system.set_parameter("plant.link", 2)
+    title = [p["title"] for p in system.plots][0]
+    assert "link-{plant.link}" in title and "link-2 angle" in fill_title(title, system)
+    assert metric_label("tracking.joint1.rmse_deg") == "joint1 tracking: RMSE [deg]"
+    assert metric_label("saturation.joint2.saturated_fraction") == "joint2 saturation: saturated fraction [-]"
+
+
+def test_build_changed_rebuilds_only_an_fmu_whose_sources_changed(tmp_path):
+    from fmus.catalog import FmuSource
+    from orchestrator.interop.fmu_build import build_all, content_stamp
+
+    script = tmp_path / "p_controller_copy_fmu.py"
+    script.write_text((Path(__file__).parent / "fmus" / "p_controller_test_fmu.py").read_text())
+    source = FmuSource("PControllerCopy", str(script))
+    out = tmp_path / "fmus"
+    (first,) = build_all(out, catalog=(source,), force=False)
+    built = first.stat().st_mtime_ns
+    skipped: list = []
+    assert build_all(out, catalog=(source,), force=False, skipped=skipped) == [first] and skipped == [first]
+    assert first.stat().st_mtime_ns == built
+    before = content_stamp(source)
+    script.write_text(script.read_text() + "\n# changed\n")
+    assert content_stamp(source) != before
+    skipped.clear()
+    build_all(out, catalog=(source,), force=False, skipped=skipped)
+    assert skipped == [] and first.stat().st_mtime_ns != built

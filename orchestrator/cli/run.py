@@ -21,7 +21,8 @@ def add_parser(sub):
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/SCENARIO)")
     p.add_argument("--stop-time", type=float, default=None, help="override the stop time [s]")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
-                   help="override a parameter (repeatable); VALUE is a TOML value (1, 0.5, true, \"text\")")
+                   help="override a parameter (repeatable); VALUE is a TOML value in the FMU's unit (1, 0.5, true, "
+                        "\"text\") or a number with a unit the FMU defines (\"123 deg\", \"6 bar\", \"5 ms\")")
     p.add_argument("--params", type=Path, action="append", default=[], metavar="FILE",
                    help="TOML file of [INSTANCE] tables of parameters (e.g. from `pamcosim identify --emit`)")
     p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")
