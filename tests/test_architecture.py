@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 #: lowest first; a package in a layer may import only lower layers (and itself)
 LAYERS = (
-    ("orchestrator.paths", "orchestrator.signals"),
+    ("orchestrator.paths", "orchestrator.signals", "orchestrator.suggest"),
     ("orchestrator.fmi",),
     ("orchestrator.cosim",),
     ("orchestrator.interop", "orchestrator.hil"),
@@ -24,7 +24,7 @@ LAYERS = (
 
 #: the only orchestrator modules that import fmus, and what they may import from it
 FMUS_IMPORTERS = {
-    "orchestrator.interop.fmu_build": ("fmus.catalog",),            # building the FMUs
+    "orchestrator.interop.fmu_build": ("fmus.catalog", "fmus.host_requirements"),  # building the FMUs
     "orchestrator.hil.plant_adapters": ("fmus.pam_plant",),         # the rig emulator serves plant cores
     "orchestrator.cosim.result": ("fmus.common.files",),            # the one atomic write
     "orchestrator.sweep.driver": ("fmus.common.files",),
