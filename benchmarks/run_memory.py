@@ -5,7 +5,7 @@ The master keeps no time grid (memory flat in the stop time); what still grows i
 recorder's in-memory copy of results.csv, kept for the metrics: (1 + signals) x 8 bytes
 per macro step, printed as `in_memory_record_MiB_per_1000s` beside the measured growth.
 
-Run: .venv/bin/python benchmarks/run_memory.py [--scenario link-prbs] [--stop-times 1e3 1e4]
+Run: .venv/bin/python benchmarks/run_memory.py [--scenario open-loop-antagonistic] [--stop-times 1e3 1e4]
 """
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ def peak_rss(scenario: str, stop_time: float, out: Path) -> tuple[float, dict]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default="link-prbs")
+    parser.add_argument("--scenario", default="open-loop-antagonistic")
     parser.add_argument("--stop-times", type=float, nargs=2, default=[1e3, 1e4])
     args = parser.parse_args()
     short, long = args.stop_times

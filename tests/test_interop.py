@@ -15,6 +15,7 @@ from fmpy import extract, read_model_description
 
 import fmpy
 from orchestrator.cosim.fmu_slave import FmuSlave
+from orchestrator.cosim.slave import SlaveError
 from orchestrator.cosim.master import common_step
 from orchestrator.cosim.runner import run_system
 from orchestrator.cosim.system import load_scenario, scenario_names
@@ -71,7 +72,7 @@ def test_archive_with_parent_member_is_refused_before_extraction(fmu_dir, tmp_pa
         bad.writestr("../escaped.txt", "x")
     with pytest.raises(UnsafeArchiveError, match=r"unsafe archive member '\.\./escaped\.txt'"):
         check_archive(evil)
-    with pytest.raises(UnsafeArchiveError):
+    with pytest.raises(SlaveError, match=r"Evil\.fmu is not a usable FMU: .*unsafe archive member"):
         FmuSlave("evil", evil, 0.01)
     assert not (tmp_path.parent / "escaped.txt").exists()
     absolute = tmp_path / "Abs.ssp"

@@ -73,12 +73,16 @@ def test_summary_sections_match_the_closed_forms(fmu_dir, tmp_path):
     assert tracked["hold_window_s"] == [1.0, 1.5]
 
 
-def test_a_window_after_the_end_gives_nan_numbers_and_no_settling(fmu_dir, tmp_path):
+def test_a_window_after_the_end_gives_no_numbers_with_the_reason_and_no_settling(fmu_dir, tmp_path):
     system = metrics_system({"estimates": {"late": {"signals": ["p0"], "after": 10.0}},
                              "saturation": {"late": {"signal": "trap", "low": 4.5, "high": 5.5, "after": 10.0}}})
     summary = run_system(system, tmp_path, fmu_dir, stop_time=0.5, plot=False).summary
-    assert math.isnan(summary["estimates"]["late"]["parameter_rms_deviation"])
-    assert math.isnan(summary["saturation"]["late"]["saturated_fraction"])
+    assert summary["estimates"]["late"]["parameter_rms_deviation"] is None
+    assert summary["saturation"]["late"]["saturated_fraction"] is None
+    for group in ("estimates", "saturation"):
+        reason = summary[group]["late"]["undefined"]["reason"]
+        assert "starts at 10 s" in reason and "ended at 0.5 s" in reason
+    assert "nan" not in (tmp_path / "summary.json").read_text().lower()
     assert summary["estimates"]["step"]["settling_time_s"] is None  # still at 2.0 at t = 0.5 s
     assert '"settling_time_s": null' in (tmp_path / "summary.json").read_text()
 
@@ -91,7 +95,7 @@ def test_a_window_after_the_end_gives_nan_numbers_and_no_settling(fmu_dir, tmp_p
     ("estimates", {"signals": []}, "signals must be a non-empty list"),
     ("estimates", {"signals": ["p0"], "refrence": [1.0]}, "unknown key 'refrence'"),
     ("estimates", {"signals": ["nowhere.a1_estimate"]}, "unknown signal 'nowhere.a1_estimate'"),
-    ("estimates", {"signals": ["p0"], "after": "1 s"}, "after must be float"),
+    ("estimates", {"signals": ["p0"], "after": "soon"}, "after: 'soon' is not a time"),
     ("saturation", {"signal": "trap", "low": 5.5, "high": 4.5}, "low (5.5) must be below high (4.5)"),
     ("saturation", {"signal": "trap", "low": 4.5}, "missing 'high'"),
     ("saturation", {"signal": "trap", "low": 4.5, "high": 5.5, "tolerance": 0.6}, "tolerance must be in [0"),

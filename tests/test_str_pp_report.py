@@ -110,7 +110,7 @@ def test_poles_at_one_plus_j_one_keep_the_reference_out_of_the_control(report):
     data = np.loadtxt(results, delimiter=",", skiprows=1)
     ramp = data[:, header.index("controller_link1.valve_voltage [V]")]
     saw = data[:, header.index("controller_link1_saw.valve_voltage [V]")]
-    assert np.max(np.abs(data[:, header.index("controller_link1.beta [1]")])) <= 1e-10
+    assert np.max(np.abs(data[:, header.index("controller_link1.beta [V/deg]")])) <= 1e-10
     assert np.max(np.abs(ramp - saw)) <= 1e-6
     assert np.ptp(ramp) == pytest.approx(1.0)  # the limit cycle swings between the limits
 
