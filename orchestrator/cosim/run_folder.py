@@ -4,7 +4,8 @@
 lock lives on the open directory, so it leaves no file behind and vanishes with the process,
 even on SIGKILL); a second run into the same folder is refused at once with `RunFolderBusy`.
 
-`explain_undefined` replaces each NaN metric of a summary by ``null`` and states why it has
+`explain_undefined` replaces each NaN metric of a summary (or NaN in a list, such as the
+window mean of no samples) by ``null`` and states why it has
 no value under ``undefined`` in the same entry (JSON has no NaN, and "nan" says nothing).
 """
 from __future__ import annotations
@@ -71,9 +72,17 @@ def explain_undefined(summary: dict) -> dict:
         for entry in summary.get(group, {}).values():
             if not isinstance(entry, dict):
                 continue
-            missing = [k for k, v in entry.items() if isinstance(v, float) and math.isnan(v)]
+            missing = [k for k, v in entry.items() if _has_nan(v)]
             if missing:
                 for key in missing:
-                    entry[key] = None
+                    value = entry[key]
+                    entry[key] = [None if _has_nan(v) else v for v in value] if isinstance(value, list) else None
                 entry["undefined"] = {"metrics": missing, "reason": undefined_reason(entry, summary)}
     return summary
+
+
+def _has_nan(value) -> bool:
+    """A NaN, or a list holding one."""
+    if isinstance(value, list):
+        return any(_has_nan(v) for v in value)
+    return isinstance(value, float) and math.isnan(value)
