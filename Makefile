@@ -1,5 +1,5 @@
 # pam-cosim: the two commands of the README.
-#   make run   - create .venv if missing, install the locked versions, build the FMUs, run the default scenario
+#   make run   - create .venv if missing, install the locked versions, build the FMUs whose sources changed, run the default scenario
 #   make test  - create/update .venv, install the locked versions, build the FMUs, run the whole test suite
 #   make lock  - update requirements.lock to pyproject.toml (keeps the locked versions that still fit;
 #                make lock UPGRADE=--upgrade moves every package to the newest version in its range)
@@ -37,7 +37,7 @@ lock: | $(BIN)/python
 	    --custom-compile-command "make lock" $(UPGRADE) --output-file $(LOCK)
 
 build: venv
-	$(BIN)/pamcosim build
+	$(BIN)/pamcosim build --changed
 
 run: build
 	$(BIN)/pamcosim run --out runs/default

@@ -5,9 +5,12 @@ from __future__ import annotations
 from orchestrator.cli.common import CliError
 
 
+#: the one line `pamcosim --help` shows for this verb
+HELP = "print the environment a non-Python host needs for our FMUs (eval \"$(pamcosim host-env)\")"
+
+
 def add_parser(sub):
-    p = sub.add_parser("host-env", help="print the environment a non-Python host needs for our FMUs "
-                                        "(eval \"$(pamcosim host-env)\")")
+    p = sub.add_parser("host-env", help=HELP)
     p.add_argument("--json", action="store_true", help="print a JSON object instead of shell lines")
     p.set_defaults(handler=run)
 

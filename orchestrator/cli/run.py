@@ -11,13 +11,18 @@ from orchestrator.paths import fmu_dir
 DEFAULT_SCENARIO = "pdff-spring-gear"
 
 
+#: the one line `pamcosim --help` shows for this verb
+HELP = f"run a scenario (default: {DEFAULT_SCENARIO})"
+
+
 def add_parser(sub):
-    p = sub.add_parser("run", help="run a scenario (default: %s)" % DEFAULT_SCENARIO)
+    p = sub.add_parser("run", help=HELP)
     p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name, .toml or .ssp file")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/SCENARIO)")
     p.add_argument("--stop-time", type=float, default=None, help="override the stop time [s]")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
-                   help="override a parameter (repeatable); VALUE is a TOML value (1, 0.5, true, \"text\")")
+                   help="override a parameter (repeatable); VALUE is a TOML value in the FMU's unit (1, 0.5, true, "
+                        "\"text\") or a number with a unit the FMU defines (\"123 deg\", \"6 bar\", \"5 ms\")")
     p.add_argument("--params", type=Path, action="append", default=[], metavar="FILE",
                    help="TOML file of [INSTANCE] tables of parameters (e.g. from `pamcosim identify --emit`)")
     p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")
@@ -44,9 +49,14 @@ def print_summary(summary: dict, out_dir: Path) -> None:
     lines: dict = {}
     for column, value in scalar_metrics(summary).items():
         entry, _, key = column.rpartition(".")
-        lines.setdefault(entry, []).append(f"{key} = {value:.4g}")
+        lines.setdefault(entry, []).append(f"{key} = {value:.4g}" if value == value else f"{key}: no value")
     for entry, numbers in lines.items():
-        print(f"  {entry}: {', '.join(numbers)}")
+        group, _, name = entry.partition(".")
+        reason = summary[group][name].get("undefined", {}).get("reason")
+        if reason and all(n.endswith(": no value") for n in numbers):
+            print(f"  {entry}: no values: {reason}")
+        else:
+            print(f"  {entry}: {', '.join(numbers)}" + (f" ({reason})" if reason else ""))
     print(f"results: {out_dir / 'results.csv'}, {out_dir / 'summary.json'}")
 
 
@@ -58,19 +68,19 @@ def run(args) -> int:
 
     from orchestrator.interop.ssp import read_ssp, remove_extraction
 
+    if args.stop_time is not None and not args.stop_time > 0:
+        raise CliError(f"--stop-time must be > 0 s, got {args.stop_time}")
     try:
         system = read_ssp(Path(args.scenario)) if args.scenario.endswith(".ssp") else load_scenario(args.scenario)
     except ScenarioError as error:
         raise CliError(str(error)) from None
-    apply_overrides(system, args.assignments, args.params)
-    if args.stop_time is not None and not args.stop_time > 0:
-        raise CliError(f"--stop-time must be > 0 s, got {args.stop_time}")
-    check_rt_priority(args.rt_priority, paced=args.real_time or bool(args.plant_port))
     out_dir = args.out or Path("runs") / system.name
     fmus = args.fmu_dir or fmu_dir()
     replace = {}
     bar = ProgressBar()
-    try:
+    try:  # from here on, an SSP's extracted FMUs are removed however the command ends
+        apply_overrides(system, args.assignments, args.params)
+        check_rt_priority(args.rt_priority, paced=args.real_time or bool(args.plant_port))
         if args.plant_port:
             replace[args.plant_instance] = hil_plant(system, args.plant_instance, args.plant_port, fmus,
                                                      args.handshake_timeout)

@@ -55,6 +55,12 @@ from orchestrator.cosim.system import ScenarioError, System
 from orchestrator.signals import DTYPE, VECTORS, Signal
 
 
+#: signals that end a run at the next macro step, with its summary (Ctrl-C; a job scheduler, `timeout`)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: longest wall time recorded rows wait before they are written to results.csv [s]
+FLUSH_INTERVAL_S = 0.25
+
+
 def common_step(steps) -> float:
     """Largest h such that every step is an integer multiple of h (within 1e-9 relative)."""
     h = min(steps)
@@ -137,6 +143,10 @@ def check_connection(system_name: str, src: str, output: Signal, dst: str, wante
 
 class _WallTimeLimitExceeded(Exception):
     """Raised inside `Master.run` when the run's wall-time limit is crossed."""
+
+
+class _Terminated(Exception):
+    """Raised inside `Master.run` at the macro step after a SIGTERM."""
 
 
 class _Stopped(Exception):
@@ -315,28 +325,29 @@ class Master:
         Never raises for a slave error, the wall-time limit or Ctrl-C: the outcome says how
         the run ended, and every sample up to there is in `recorder`.
         """
-        h = self.macro_step
-        grid = start_time + h * np.arange(int(round((stop_time - start_time) / h)) + 1)
+        n_steps = int(round((stop_time - start_time) / self.macro_step))
         for port in self.ports:
             self._read_outputs(port)
         for producer in self.conversions:
             self._converter(producer)()
-        # Ctrl-C must not land inside an FMU call (a Python FMU would turn it into fmi2Fatal):
-        # the handler only asks the loop to stop at the next macro step.
+        # Ctrl-C (SIGINT) and SIGTERM (a job scheduler, `timeout`) must not land inside an FMU
+        # call (a Python FMU would turn it into fmi2Fatal): the handler only asks the loop to
+        # stop at the next macro step.
         stop_requested: list = []
-        previous_handler = None
+        previous_handlers = {}
         if threading.current_thread() is threading.main_thread():
-            previous_handler = signal.signal(signal.SIGINT, lambda *_: stop_requested.append(True))
+            for signum in STOP_SIGNALS:
+                previous_handlers[signum] = signal.signal(signum, lambda number, _: stop_requested.append(number))
         wall_start = time.perf_counter()
         status, message = RunStatus.COMPLETED, ""
         try:
-            t = self._loop(grid, recorder, stop_time, stop_requested, wall_start)
+            t = self._loop(float(start_time), n_steps, recorder, stop_time, stop_requested, wall_start)
         except _Stopped as stopped:
             t = stopped.t
             status, message = self._classify(stopped.cause)
         finally:
-            if previous_handler is not None:
-                signal.signal(signal.SIGINT, previous_handler)
+            for signum, handler in previous_handlers.items():
+                signal.signal(signum, handler)
         wall = time.perf_counter() - wall_start
         if self.progress is not None and wall > 1.0:
             self.progress(t, stop_time)
@@ -346,19 +357,24 @@ class Master:
         """Status and message of a run the loop left because of `cause`."""
         if isinstance(cause, KeyboardInterrupt):
             return RunStatus.INTERRUPTED, ""
+        if isinstance(cause, _Terminated):
+            return RunStatus.TERMINATED, ""
         if isinstance(cause, _WallTimeLimitExceeded):
             return RunStatus.FAILED, f"wall-time limit of {self.wall_time_limit:g} s exceeded"
         if isinstance(cause, (SlaveError, ScenarioError, OSError, ValueError)):
             return RunStatus.FAILED, str(cause)
         return RunStatus.FAILED, f"{type(cause).__name__}: {cause}"
 
-    def _loop(self, grid: np.ndarray, recorder: Recorder, stop_time: float, stop_requested: list,
-              wall_start: float) -> float:
-        """The hot loop over the macro steps of `grid`; returns the last time reached [s].
+    def _loop(self, start_time: float, n_steps: int, recorder: Recorder, stop_time: float,
+              stop_requested: list, wall_start: float) -> float:
+        """The hot loop over `n_steps` macro steps from `start_time` [s]; returns the last time
+        reached [s]. The grid point k is start_time + k h, computed (no grid in memory: memory
+        stays flat in the stop time).
 
         Raises `_Stopped` with the time and the cause when a step fails, the wall-time
-        limit is crossed or Ctrl-C was pressed. Everything it touches per step is bound to
-        a local name first; the recorder's block is filled in place and written as it fills.
+        limit is crossed or Ctrl-C or SIGTERM arrived. Everything it touches per step is bound
+        to a local name first; the recorder's block is filled in place and written as it fills,
+        and at least every `FLUSH_INTERVAL_S` of wall time.
         """
         h = self.macro_step
         values, previous = self.values, self._previous["Real"]
@@ -372,9 +388,9 @@ class Master:
         pacer, progress = self.pacer, self.progress
         block_time, row_values, block_rows = recorder.block_time, recorder.row_values, len(recorder.row_values)
         next_progress = wall_start + 1.0
+        next_flush = wall_start + FLUSH_INTERVAL_S
         wall_deadline = math.inf if self.wall_time_limit is None else wall_start + self.wall_time_limit
-        times = grid.tolist()  # Python floats: cheaper to index and to pass than numpy scalars
-        t = times[0]
+        t = start_time
         block_time[0] = t
         values.take(row_index, out=row_values[0])
         for vector, positions, rows in typed_rows:
@@ -383,10 +399,10 @@ class Master:
         if pacer is not None:
             pacer.start()
         try:
-            for k in range(len(times) - 1):
-                t = times[k]
+            for k in range(n_steps):
+                t = start_time + h * k
                 if stop_requested:
-                    raise KeyboardInterrupt
+                    raise _Terminated if signal.SIGTERM in stop_requested else KeyboardInterrupt
                 if jacobi:
                     np.copyto(previous, values)
                     if typed_copies:
@@ -395,7 +411,7 @@ class Master:
                 for every, step_size, step in plan:
                     if not k % every:
                         step(t, step_size)
-                t = times[k + 1]
+                t = start_time + h * (k + 1)
                 if fill == block_rows:
                     recorder.write_block(fill)
                     fill = 0
@@ -407,8 +423,14 @@ class Master:
                 fill += 1
                 if pacer is not None:
                     pacer.wait_next()
-                if k % 16 == 0 and time.perf_counter() > wall_deadline:
-                    raise _WallTimeLimitExceeded
+                if k % 16 == 0:
+                    now = time.perf_counter()
+                    if now > wall_deadline:
+                        raise _WallTimeLimitExceeded
+                    if now >= next_flush:  # a slow run: results.csv lags by at most FLUSH_INTERVAL_S
+                        recorder.write_block(fill)
+                        fill = 0
+                        next_flush = now + FLUSH_INTERVAL_S
                 if progress is not None and k % 64 == 0:
                     now = time.perf_counter()
                     if now >= next_progress:

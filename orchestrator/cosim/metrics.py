@@ -316,9 +316,12 @@ def scalar_metrics(summary: dict) -> dict:
         for name, entry in summary.get(group, {}).items():
             if not isinstance(entry, dict):
                 continue
+            undefined = entry.get("undefined", {}).get("metrics", [])
             for key, value in entry.items():
                 if isinstance(value, str) and value in ("inf", "-inf", "nan"):
                     value = float(value)
+                if value is None and key in undefined:  # no value, its reason in the entry (run_folder)
+                    value = float("nan")
                 if isinstance(value, (int, float)) and not isinstance(value, bool) and key not in _SETTINGS_KEYS:
                     found[f"{group}.{name}.{key}"] = float(value)
     return found

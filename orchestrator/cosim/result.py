@@ -19,6 +19,7 @@ class RunStatus(enum.Enum):
 
     COMPLETED = "completed"
     INTERRUPTED = "interrupted"   # Ctrl-C
+    TERMINATED = "terminated"     # SIGTERM (a job scheduler, `timeout`)
     FAILED = "error"              # a slave error, the wall-time limit, any exception
 
 
@@ -62,13 +63,15 @@ class RunOutcome:
         return simulated / self.wall_time_s if self.wall_time_s > 0 else math.inf
 
     def describe(self) -> str:
-        """The status line of ``summary.json``: ``completed``, ``interrupted at t = T s`` or
-        ``error at t = T s: message``."""
+        """The status line of ``summary.json``: ``completed``, ``interrupted at t = T s``,
+        ``terminated at t = T s (SIGTERM)`` or ``error at t = T s: message``."""
         if self.status is RunStatus.COMPLETED:
             return RunStatus.COMPLETED.value
         when = f"at t = {self.end_time_s:.6g} s"
         if self.status is RunStatus.INTERRUPTED:
             return f"{RunStatus.INTERRUPTED.value} {when}"
+        if self.status is RunStatus.TERMINATED:
+            return f"{RunStatus.TERMINATED.value} {when} (SIGTERM)"
         return f"{RunStatus.FAILED.value} {when}: {self.message}"
 
 

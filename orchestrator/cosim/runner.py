@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import platform
 import time
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Callable, Mapping, Optional
 
@@ -15,8 +16,10 @@ from orchestrator.cosim.fmu_slave import FmuSlave
 from orchestrator.cosim.master import Master
 from orchestrator.cosim.recorder import Recorder
 from orchestrator.cosim.result import RunResult, write_json
+from orchestrator.cosim.run_folder import claim, explain_undefined
 from orchestrator.cosim.slave import Slave, SlaveError
 from orchestrator.cosim.system import ScenarioError, System
+from orchestrator.fmi.values import ParameterValueError, resolve_parameters
 from orchestrator.paths import component_fmu_path
 
 
@@ -79,6 +82,10 @@ def make_fmu_slaves(system: System, fmu_dir: Path, replace: Mapping[str, Slave])
         if not path.is_file():
             raise SlaveError(f"FMU not found: {path} (run `pamcosim build`)")
         slaves[name] = FmuSlave(name, path, component.step, needed_in[name], needed_out[name])
+        try:  # values with units to SI; names, declared ranges and joint limits checked before the run
+            component.parameters = resolve_parameters(name, slaves[name].model_description, component.parameters)
+        except ParameterValueError as error:
+            raise ScenarioError(str(error)) from None
     return slaves
 
 
@@ -98,31 +105,41 @@ def run_system(system: System, out_dir: Path, fmu_dir: Path, *, stop_time: Optio
     anything runs; errors while running end the run with a status in the summary.
     """
     replace = dict(replace or {})
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     stop = system.stop_time if stop_time is None else float(stop_time)
     if not stop > 0:
         raise ScenarioError(f"stop time must be > 0 s, got {stop}")
     if rt_priority and not (real_time or replace):
         raise ScenarioError("a real-time priority needs a paced run (real time or a HIL rig)")
     slaves = make_fmu_slaves(system, fmu_dir, replace)
-    try:
-        master, recorder, outcome = _set_up_and_run(
-            system, slaves, replace, out_dir, stop, paced=real_time or bool(replace), rt_priority=rt_priority,
-            progress=progress, wall_time_limit=wall_time_limit)
-    finally:
-        for slave in slaves.values():
-            try:
-                slave.terminate()
-            except Exception:
-                pass
-    time_s = recorder.time()
-    result = RunResult(outcome, time_s, recorder.columns(), {s.name: s for s in master.recorded_signals}, out_dir)
-    result.summary = summary_of(system, master, result, stop, slaves, replace, rt_priority)
-    write_json(out_dir / "summary.json", result.summary)
-    if plot and time_s.shape[0] > 1:
-        result.figures = write_plots(system, result)
+    with ExitStack() as held:
+        try:  # one run per folder (`run_folder.claim`), created only once the input is checked
+            out_dir = held.enter_context(claim(out_dir))
+        except ScenarioError:
+            _terminate(replace.values())  # a rig's port is open: it goes to its safe state
+            raise
+        try:
+            master, recorder, outcome = _set_up_and_run(
+                system, slaves, replace, out_dir, stop, paced=real_time or bool(replace), rt_priority=rt_priority,
+                progress=progress, wall_time_limit=wall_time_limit)
+        finally:
+            _terminate(slaves.values())
+        time_s = recorder.time()
+        result = RunResult(outcome, time_s, recorder.columns(), {s.name: s for s in master.recorded_signals},
+                           out_dir)
+        result.summary = explain_undefined(summary_of(system, master, result, stop, slaves, replace, rt_priority))
+        write_json(out_dir / "summary.json", result.summary)
+        if plot and time_s.shape[0] > 1:
+            result.figures = write_plots(system, result)
     return result
+
+
+def _terminate(slaves) -> None:
+    """Terminate every slave, whatever each one raises (the run's data is already kept)."""
+    for slave in slaves:
+        try:
+            slave.terminate()
+        except Exception:
+            pass
 
 
 def _set_up_and_run(system: System, slaves: dict, replace: Mapping[str, Slave], out_dir: Path, stop: float, *,
@@ -210,7 +227,8 @@ def write_plots(system: System, result: RunResult) -> list[Path]:
                   if result.units[r].plottable]
         if series:
             figures.append(plots.signals_figure(result.out_dir / spec.get("file", "signals.png"),
-                                                spec.get("title", system.name), t, series))
+                                                plots.fill_title(spec.get("title", system.name), system), t, series,
+                                                spec.get("style", "lines")))
     if not figures:
         series = [(result.units[r], plots.display(result.units[r], result.signals[r])) for r in result.signals
                   if result.units[r].plottable]
