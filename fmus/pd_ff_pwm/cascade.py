@@ -30,6 +30,8 @@ from typing import Mapping, Sequence
 from fmus.common import spring_gear_kinematics as sgk
 from fmus.common.parameters import Parameter, resolve_parameters
 from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE
+from fmus.pd_ff_pwm.friction_adaptation import (ADAPTATION_SWITCH, ESTIMATE_NAMES, FRICTION_PARAMETERS,
+                                                MuscleFriction)
 from fmus.pd_ff_pwm.feedforward import MODEL_PARAMETERS, TORQUE_RATIOS, FeedforwardModel, FeedforwardTable
 from fmus.pd_ff_pwm.pressure_regulator import (SEED001_DUTY_GRID, SEED001_EXHAUST_ALPHA, SEED001_INLET_ALPHA,
                                                PressureRegulator)
@@ -87,6 +89,7 @@ CONTROLLER_PARAMETERS = (
               SEED001_TRAJECTORY["angular_frequency"], 0.0, _INF, True),
     Parameter("trajectory_duration", "s", "cosine trajectory: length of the offline feed-forward table; "
               "reference and feed-forward hold their last values after it", 20.0, 0.0, _INF, True),
+    *FRICTION_PARAMETERS,
 )
 
 #: string settings: name -> (default, allowed values or None for free text, description)
@@ -105,6 +108,7 @@ TEXT_SETTINGS = {
 SWITCH_SETTINGS = {
     "pressure_rate_feedforward": (True, "add kfeed dP_ff/dt (pressure mode: the demand's rate) to eq. (28)"),
     "friction_compensation": (False, "feed-forward adds the model's joint and PAM friction"),
+    **ADAPTATION_SWITCH,
 }
 
 #: gains (and the two gain-like switches) each parameter set gives unless set explicitly
@@ -229,6 +233,14 @@ class PdFfPwmController:
                 trajectory = CsvTrajectory(file, _text("trajectory_unit", given.get("trajectory_unit")))
                 end_time = max(trajectory.end_time, self.start_time + self.sample_time)
             self.table = FeedforwardTable(self.model, trajectory, self.start_time, end_time, self.sample_time)
+        self.friction = None  # the per-muscle friction model, when it has anything to add
+        friction_values = {p.name: values[p.name] for p in FRICTION_PARAMETERS}
+        if self.switches["friction_adaptation"] or any(friction_values[name] for name in ESTIMATE_NAMES):
+            if self.table is None:
+                raise ValueError("the per-muscle friction model (pam*_viscous_friction, pam*_coulomb_friction, "
+                                 "friction_adaptation) needs mode 'cascade' with trajectory 'cosine' or 'csv'")
+            self.friction = MuscleFriction(friction_values, self.switches["friction_adaptation"], self.model,
+                                           self.table)
         self._warnings: list = []
         self.reset()
 
@@ -244,15 +256,19 @@ class PdFfPwmController:
         self._history = 0                          # samples seen (0, 1, 2+): which differences exist
         self._warned_table_end = False
         self._warned_unreachable = False
+        self._warned_supply = False
+        if self.friction is not None:
+            self.friction.reset()
         self.outputs = CascadeOutputs([0.0] * 4, [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
         self._set_initial_outputs()
 
     def _set_initial_outputs(self) -> None:
         if self.table is not None:
+            friction = self.friction.feedforward(0)[0] if self.friction is not None else (0.0, 0.0)
             for j in range(2):
-                self.outputs.pressure_feedforwards[j] = self.table.pressures[j][0] * PASCAL_PER_BAR
-                self.outputs.pressure_references[j] = self._clip(
-                    self._kfeed[j] * self.table.pressures[j][0]) * PASCAL_PER_BAR
+                feedforward = self.table.pressures[j][0] + friction[j]
+                self.outputs.pressure_feedforwards[j] = feedforward * PASCAL_PER_BAR
+                self.outputs.pressure_references[j] = self._clip(self._kfeed[j] * feedforward) * PASCAL_PER_BAR
                 self.outputs.joint_references[j] = self.table.angles[j][0]
 
     _STATE_LISTS = ("_previous_error", "_error_rate", "_previous_demand", "_older_demand", "_previous_feedforward")
@@ -260,29 +276,43 @@ class PdFfPwmController:
     def get_state(self) -> list:
         """Every internal value as a flat list of floats (restored by `set_state`)."""
         state = [float(self.sample_index), float(self._history), float(self._warned_table_end),
-                 float(self._warned_unreachable)]
+                 float(self._warned_unreachable), float(self._warned_supply)]
         for name in self._STATE_LISTS:
             state.extend(getattr(self, name))
         out = self.outputs
         state.extend(out.duties + out.pressure_references + out.pressure_feedforwards + out.joint_references)
+        if self.friction is not None:
+            state.extend(self.friction.get_state())
         return state
 
     def set_state(self, state: Sequence[float]) -> None:
         """Restore a state from `get_state`."""
         state = [float(v) for v in state]
-        expected = 4 + 2 * len(self._STATE_LISTS) + 10
+        friction_size = self.friction.state_size if self.friction is not None else 0
+        expected = 5 + 2 * len(self._STATE_LISTS) + 10 + friction_size
         if len(state) != expected or not all(math.isfinite(v) for v in state):
             raise ValueError(f"controller state must be {expected} finite numbers, got {len(state)}")
         self.sample_index = int(state[0])
         self._history = int(state[1])
         self._warned_table_end = bool(state[2])
         self._warned_unreachable = bool(state[3])
-        position = 4
+        self._warned_supply = bool(state[4])
+        position = 5
         for name in self._STATE_LISTS:
             setattr(self, name, state[position:position + 2])
             position += 2
-        values = state[position:]
+        values = state[position:position + 10]
         self.outputs = CascadeOutputs(values[0:4], values[4:6], values[6:8], values[8:10])
+        if self.friction is not None:
+            self.friction.set_state(state[position + 10:])
+
+    @property
+    def friction_estimates(self) -> list:
+        """The per-muscle friction model in use: c_1, c_2 [N.s/m], Fc_1, Fc_2 [N] (`ESTIMATE_NAMES`)."""
+        if self.friction is None:
+            return [0.0] * 4
+        (c1, fc1), (c2, fc2) = self.friction.estimates
+        return [float(c1), float(c2), float(fc1), float(fc2)]
 
     def pop_warnings(self) -> list:
         """Warnings raised since the last call (messages), then forgotten."""
@@ -353,6 +383,11 @@ class PdFfPwmController:
         out = self.outputs
         if self.table is not None:
             feedforward, feedforward_rate, reference, next_reference = self._table_values()
+            if self.friction is not None:
+                self.friction.observe(angles, measured)
+                friction, friction_rate = self.friction.feedforward(self.sample_index)
+                feedforward = [feedforward[j] + friction[j] for j in range(2)]
+                feedforward_rate = [feedforward_rate[j] + friction_rate[j] for j in range(2)]
         else:
             feedforward, feedforward_rate, reference = self._online_values(demands)
             next_reference = reference
@@ -367,7 +402,13 @@ class PdFfPwmController:
             self._previous_error[j] = error
             self._error_rate[j] = error_rate
             correction = self._kp[j] * error + self._kd[j] * error_rate
-            pressure_reference = self._clip(self._kfeed[j] * feedforward[j] + JOINT_SIGNS[j] * correction)
+            demand = self._kfeed[j] * feedforward[j] + JOINT_SIGNS[j] * correction
+            if demand > self._supply and not self._warned_supply:
+                self._warned_supply = True
+                self._warnings.append(f"t = {self.sample_instant(self.sample_index):.4f} s: PAM {j + 1} asks for "
+                                      f"p_ref = {demand:.3f} bar g, above the supply of {self._supply:g} bar g; "
+                                      "clipped to the supply (reported once)")
+            pressure_reference = self._clip(demand)
             rate = self._kfeed[j] * feedforward_rate[j] if self._rate_feedforward else 0.0
             out.duties[2 * j], out.duties[2 * j + 1] = self.regulators[j].valve_duties(
                 pressure_reference, measured[j], rate)

@@ -6,6 +6,7 @@ from fmus.common import spring_gear_kinematics as sgk
 from fmus.fmu_base import PamFmuBase
 from fmus.pd_ff_pwm import cascade
 from fmus.pd_ff_pwm.feedforward import MODEL_PARAMETERS
+from fmus.pd_ff_pwm.friction_adaptation import ESTIMATE_NAMES, FRICTION_PARAMETERS
 from pythonfmu import DefaultExperiment
 
 _MEASUREMENTS = ("joint1_angle", "joint2_angle", "pam1_pressure", "pam2_pressure")
@@ -70,6 +71,8 @@ class PdFfPwmController(PamFmuBase):
             ("pam2_pressure_feedforward", "Pa", "feed-forward pressure P_ff of PAM 2 of the last sample"),
             ("joint1_reference", "rad", "joint-1 reference at the next sample instant (0 in pressure mode)"),
             ("joint2_reference", "rad", "joint-2 reference at the next sample instant (0 in pressure mode)"),
+            *((f"{p.name}_estimate", p.unit, f"{p.name} of the friction feed-forward in use: the parameter, or "
+               "its online estimate when friction_adaptation is on") for p in FRICTION_PARAMETERS[:4]),
         ):
             self.add_real(name, "output", unit, text, variability="discrete")
         self.core = None
@@ -159,6 +162,8 @@ class PdFfPwmController(PamFmuBase):
         self.pam1_pressure_reference, self.pam2_pressure_reference = out.pressure_references
         self.pam1_pressure_feedforward, self.pam2_pressure_feedforward = out.pressure_feedforwards
         self.joint1_reference, self.joint2_reference = out.joint_references
+        for name, value in zip(ESTIMATE_NAMES, self.core.friction_estimates):  # FRICTION_PARAMETERS order
+            setattr(self, f"{name}_estimate", value)
 
     # ------------------------------------------------------------------ FMU state
     def core_state(self):

@@ -24,19 +24,25 @@ def add_parser(sub):
 
     p = sub.add_parser("identify", help="PRBS identification experiment; fit ARX, GA and neural "
                                         "models; compare on the validation half")
-    p.add_argument("--plant", choices=sorted(PLANTS), help="plant FMU to excite")
+    p.add_argument("--plant", choices=sorted(PLANTS) + ["spring-gear"],
+                   help="plant FMU to excite; spring-gear: friction of the PD+FF scenario --scenario")
+    p.add_argument("--scenario", default=None, metavar="NAME",
+                   help="spring-gear: the PD+FF scenario to identify friction for (default: "
+                        "pdff-spring-gear-identified)")
     p.add_argument("--joint", type=int, help="joint (link) to excite and identify")
     p.add_argument("--data", type=Path, default=None, metavar="CSV",
                    help=f"fit a saved raw record ({RAW_CSV}) instead of running the experiment")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/identify-PLANT-jointN)")
     p.add_argument("--methods", nargs="+", choices=METHODS, default=list(DEFAULT_METHODS), metavar="METHOD",
                    help=f"methods to fit (default: {' '.join(DEFAULT_METHODS)}; also: mga_lm)")
-    p.add_argument("--emit", choices=["strpp"], default=None,
-                   help=f"write the best ARX model as STR-PP initial parameters ({STRPP_TOML})")
+    p.add_argument("--emit", choices=["strpp", "pdff"], default=None,
+                   help=f"strpp: write the best ARX model as STR-PP initial parameters ({STRPP_TOML}); "
+                        "pdff (spring-gear): the friction model for the scenario's controllers (pdff_friction.toml)")
     p.add_argument("--strpp-instance", action="append", default=None, metavar="NAME",
                    help="STR-PP instance name, a TOML table (repeatable; default: controller)")
-    p.add_argument("--duration", type=float, default=40.0,
-                   help="experiment length [s]; first half trains, second half validates")
+    p.add_argument("--duration", type=float, default=None,
+                   help="experiment length [s] (default 40; spring-gear: the scenario's); PRBS: first half "
+                        "trains, second half validates; spring-gear: 1 s settling, then 70 %% trains")
     p.add_argument("--seed", type=int, default=0, help="seed of the GA and of the network weights")
     p.add_argument("--hidden-units", type=int, default=5, help="hidden neurons of the neural models")
     p.add_argument("--ga-generations", type=int, default=100, help="generations of the modified GA")
@@ -97,6 +103,13 @@ def run(args) -> int:
     from orchestrator.slave import SlaveError
     from orchestrator.system import ScenarioError
 
+    if args.plant == "spring-gear":
+        from orchestrator.commands.identify_friction import run as run_friction
+        return run_friction(args)
+    if args.emit == "pdff" or args.scenario:
+        raise CliError("--emit pdff and --scenario go with --plant spring-gear")
+    if args.duration is None:
+        args.duration = 40.0
     if not args.duration > 0:
         raise CliError(f"--duration must be > 0 s, got {args.duration}")
     for option, value in (("--hidden-units", args.hidden_units), ("--ga-generations", args.ga_generations),

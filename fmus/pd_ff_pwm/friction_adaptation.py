@@ -1,0 +1,206 @@
+"""Per-muscle friction model of the PD + FF cascade, fixed (identified) or adapted online (no FMI).
+
+The controller's friction model of muscle i is ``f_i(v) = c_i v + Fc_i tanh(v / v_s)``
+[N] at muscle velocity v [m/s] (v_s: the model's ``pam_friction_velocity_scale``). The
+feed-forward adds it at the reference: with the contraction eps_d and velocity
+``v_d = l0 (d eps/d theta) theta_d'`` of the offline table,
+
+    P_ff,i += f_i(v_d) / F1(eps_d)        [bar]        (eq. 1 is linear in P: F = F0 + P F1)
+
+and its rate (central difference on the table grid) to the rate feed-forward.
+
+``friction_adaptation`` on: a recursive least-squares estimator per muscle
+(`fmus.common.rls.RecursiveLeastSquares`) updates (c_i, Fc_i) while the loop tracks,
+on the regression of `fmus.pd_ff_pwm.friction_regression` (the one the offline
+``pamcosim identify --plant spring-gear`` fits): the measured angles and pressures of
+the last `window` samples are smoothed by a cubic Savitzky-Golay fit, evaluated at the
+window centre (a delay of half a window), and
+
+    y_i = F_static(eps_i, p_i) - F_required,i(theta, theta', theta'')  ~  [v_i / V_REF, tanh(v_i / v_s)] . [c_i V_REF, Fc_i]
+
+(V_REF scales the viscous column to newtons, so both parameters share one covariance
+scale). A sample whose a-priori error is within the dead zone leaves the estimate
+alone (sensor noise); after each update the estimate is projected onto the box
+``0 <= c_i <= viscous_bound``, ``0 <= Fc_i <= coulomb_bound``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fmus.common import spring_gear_kinematics as sgk
+from fmus.common.pam import dmsp_static_force
+from fmus.common.parameters import Parameter
+from fmus.common.rls import RecursiveLeastSquares
+from fmus.pd_ff_pwm.friction_regression import muscle_regression, savgol_weights
+
+__all__ = ["FRICTION_PARAMETERS", "ADAPTATION_SWITCH", "ESTIMATE_NAMES", "MuscleFriction", "V_REF"]
+
+_INF = math.inf
+#: velocity that scales the viscous regressor [m/s]
+V_REF = 0.01
+
+FRICTION_PARAMETERS = (
+    Parameter("pam1_viscous_friction", "N.s/m", "c_1 of the controller's per-muscle friction model of PAM 1, added "
+              "to the feed-forward (an identified value; the start value when adapting)", 0.0, 0.0),
+    Parameter("pam2_viscous_friction", "N.s/m", "c_2 of PAM 2", 0.0, 0.0),
+    Parameter("pam1_coulomb_friction", "N", "Fc_1 of the controller's per-muscle friction model of PAM 1", 0.0, 0.0),
+    Parameter("pam2_coulomb_friction", "N", "Fc_2 of PAM 2", 0.0, 0.0),
+    Parameter("friction_forgetting_factor", "1", "lambda of the friction RLS", 0.9995, 0.0, 1.0, True),
+    Parameter("friction_initial_covariance", "1", "p0 of the friction RLS (regressors [v / V_REF, tanh(v / v_s)], "
+              "V_REF = 0.01 m/s, both parameters in N)", 10.0, 0.0, _INF, True),
+    Parameter("friction_trace_bound", "1", "largest trace of the friction RLS covariance", 100.0, 0.0, _INF, True),
+    Parameter("friction_dead_zone", "N", "a-priori force error within which the friction RLS skips a sample", 0.5,
+              0.0),
+    Parameter("friction_viscous_bound", "N.s/m", "projection: adapted c_i stays in [0, bound]", 3000.0, 0.0, _INF,
+              True),
+    Parameter("friction_coulomb_bound", "N", "projection: adapted Fc_i stays in [0, bound]", 30.0, 0.0, _INF, True),
+    Parameter("friction_window", "s", "length of the Savitzky-Golay window of the friction RLS (an odd number of "
+              "samples results; the estimate lags by half of it)", 0.2, 0.0, _INF, True),
+)
+#: boolean setting: name -> (default, description)
+ADAPTATION_SWITCH = {"friction_adaptation": (False, "adapt the per-muscle friction model online (RLS)")}
+#: estimate names in output order: c_1, c_2 [N.s/m], Fc_1, Fc_2 [N]
+ESTIMATE_NAMES = ("pam1_viscous_friction", "pam2_viscous_friction", "pam1_coulomb_friction", "pam2_coulomb_friction")
+
+
+class MuscleFriction:
+    """The per-muscle friction feed-forward and its optional online estimator (module docstring).
+
+    Parameters
+    ----------
+    values : mapping
+        Resolved `FRICTION_PARAMETERS` by name.
+    adapt : bool
+        Run the online estimator.
+    model : FeedforwardModel
+        The controller's nominal model.
+    table : FeedforwardTable
+        The offline feed-forward table (the friction feed-forward is evaluated on its grid).
+    """
+
+    def __init__(self, values, adapt: bool, model, table) -> None:
+        self.adapt = bool(adapt)
+        self.model = model
+        self.velocity_scale = model.pam_friction_velocity_scale
+        self.start = np.array([[values["pam1_viscous_friction"], values["pam1_coulomb_friction"]],
+                               [values["pam2_viscous_friction"], values["pam2_coulomb_friction"]]])
+        self.bounds = np.array([values["friction_viscous_bound"], values["friction_coulomb_bound"]])
+        if self.adapt and np.any(self.start > self.bounds):
+            raise ValueError("the start friction model exceeds friction_viscous_bound / friction_coulomb_bound")
+        mechanism = model.mechanism
+        rest = mechanism[sgk.PAM_REST_LENGTH]
+        self._velocity, self._inverse_gain = [], []
+        for j, transmission in enumerate((sgk.joint1_transmission, sgk.joint2_transmission)):
+            velocity, inverse_gain = [], []
+            for angle, rate, eps in zip(table.angles[j], table.rates[j], table.contractions[j]):
+                velocity.append(rest * transmission(angle, mechanism)[2] * rate)
+                gain = float(dmsp_static_force(eps, 1.0, model.coefficients) - dmsp_static_force(eps, 0.0,
+                                                                                                  model.coefficients))
+                inverse_gain.append(1.0 / gain)
+            self._velocity.append(np.array(velocity))
+            self._inverse_gain.append(np.array(inverse_gain))
+        self.sample_time = table.sample_time
+        self.window = 2 * int(round(values["friction_window"] / self.sample_time / 2.0)) + 1
+        if self.adapt:
+            self.weights = savgol_weights(self.window, self.sample_time)
+            self.estimators = [RecursiveLeastSquares(
+                self._scaled(row), forgetting_factor=values["friction_forgetting_factor"],
+                initial_covariance=values["friction_initial_covariance"],
+                trace_bound=values["friction_trace_bound"], dead_zone=values["friction_dead_zone"])
+                for row in self.start]
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Start values, empty measurement window."""
+        self.estimates = self.start.copy()
+        self._buffer = np.zeros((self.window, 4))  # theta1, theta2 [rad], p1, p2 [bar], oldest first
+        self._count = 0
+        if self.adapt:
+            for estimator in self.estimators:
+                estimator.reset()
+
+    @property
+    def state_size(self) -> int:
+        if not self.adapt:
+            return 0
+        return 4 + 1 + self._buffer.size + sum(e.state_size for e in self.estimators)
+
+    def get_state(self) -> list:
+        """Estimates, window and estimator states as floats (empty when not adapting)."""
+        if not self.adapt:
+            return []
+        state = self.estimates.ravel().tolist() + [float(self._count)] + self._buffer.ravel().tolist()
+        for estimator in self.estimators:
+            state.extend(estimator.get_state().tolist())
+        return state
+
+    def set_state(self, state) -> None:
+        if not self.adapt:
+            return
+        state = np.asarray(state, dtype=float)
+        self.estimates = state[:4].reshape(2, 2).copy()
+        self._count = int(state[4])
+        position = 5 + self._buffer.size
+        self._buffer = state[5:position].reshape(self._buffer.shape).copy()
+        for estimator in self.estimators:
+            estimator.set_state(state[position:position + estimator.state_size])
+            position += estimator.state_size
+
+    # ------------------------------------------------------------------ feed-forward
+    def _scaled(self, row):
+        return np.array([row[0] * V_REF, row[1]])
+
+    def _pressure(self, j: int, k: int) -> float:
+        c, fc = self.estimates[j]
+        v = self._velocity[j][k]
+        return (c * v + fc * math.tanh(v / self.velocity_scale)) * self._inverse_gain[j][k]
+
+    def feedforward(self, k: int) -> tuple:
+        """Friction pressures [bar] of both muscles at table sample k and their rates [bar/s]."""
+        last = len(self._velocity[0]) - 1
+        pressures, rates = [0.0, 0.0], [0.0, 0.0]
+        for j in range(2):
+            if k >= last:
+                pressures[j] = self._pressure(j, last)
+                if k == last and last > 0:
+                    rates[j] = (pressures[j] - self._pressure(j, last - 1)) / self.sample_time
+                continue
+            pressures[j] = self._pressure(j, k)
+            if k == 0:
+                rates[j] = (self._pressure(j, 1) - pressures[j]) / self.sample_time
+            else:
+                rates[j] = (self._pressure(j, k + 1) - self._pressure(j, k - 1)) / (2.0 * self.sample_time)
+        return pressures, rates
+
+    # ------------------------------------------------------------------ adaptation
+    def observe(self, angles, pressures) -> None:
+        """One sample of measured angles [rad] and gauge pressures [bar]: update the estimates.
+
+        Raises
+        ------
+        ValueError
+            An update that overflows (the estimator state is then unchanged).
+        """
+        if not self.adapt:
+            return
+        self._buffer[:-1] = self._buffer[1:]
+        self._buffer[-1] = (angles[0], angles[1], pressures[0], pressures[1])
+        self._count = min(self._count + 1, self.window)
+        if self._count < self.window:
+            return
+        smooth = self.weights @ self._buffer  # rows: value, rate, acceleration; columns as the buffer
+        residuals, velocities = muscle_regression(
+            self.model, smooth[0, :2], smooth[1, :2], smooth[2, :2], smooth[0, 2:])
+        for j, estimator in enumerate(self.estimators):
+            v = velocities[j]
+            estimator.update([v / V_REF, math.tanh(v / self.velocity_scale)], residuals[j])
+            theta = estimator.parameters
+            projected = np.clip(theta, 0.0, self._scaled(self.bounds))
+            if np.any(projected != theta):
+                state = estimator.get_state()
+                state[:2] = projected
+                estimator.set_state(state)
+            self.estimates[j] = (projected[0] / V_REF, projected[1])
