@@ -1,0 +1,165 @@
+"""Muscle friction of the spring-gear arm: offline fit from sensor signals, online adaptation, the
+identify -> run chain, the supply warning.
+
+The fit and the estimator run on the real cores (plant `SpringGearArm` + `Sensors`, controller
+`PdFfPwmController`) in a plain loop (controller sample, then one 5 ms plant step, as the
+Gauss-Seidel master); the scenarios and the chain run the real FMUs through the master.
+"""
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from fmus.pam_plant.sensors import Sensors
+from fmus.pam_plant.spring_gear_arm import SpringGearArm
+from fmus.pd_ff_pwm.cascade import PdFfPwmController
+from fmus.pd_ff_pwm.friction_regression import savgol_weights
+from orchestrator.identification.friction import fit_friction
+from orchestrator.runner import run_system
+from orchestrator.system import load_scenario
+
+STEP = 0.005
+#: on the trajectory at t = 0 at the feed-forward pressures (as pdff-spring-gear)
+START = dict(initial_joint1_angle=2.1467549799530254, initial_joint2_angle=0.13962634015954636,
+             initial_pam1_pressure=191720.75388535732, initial_pam2_pressure=439991.72015791724)
+#: the prototype's sensors (pdff-spring-gear-sensors)
+SENSORS = dict(angle_noise_std=math.radians(0.03), angle_resolution=math.radians(0.088), pressure_noise_std=1000.0)
+#: a plant whose only friction is the muscles' (joint friction off), so the truth is c and Fc
+NO_JOINT_FRICTION = dict(joint1_viscous_friction=0.0, joint2_viscous_friction=0.0,
+                         joint1_coulomb_friction=0.0, joint2_coulomb_friction=0.0)
+GAINS = dict(joint2_kp=0.2, pam1_k_inner=45.0, pam2_k_inner=45.0)
+
+
+def closed_loop(plant, controller, duration, sensors=None, seed=1):
+    """Run the loop; measured time, angles [rad], pressures [Pa], true angles, references, estimates."""
+    arm = SpringGearArm({**START, **plant})
+    sensor = Sensors(arm.output_names, seed=seed, **(sensors or {}))
+    core = PdFfPwmController(controller)
+    y = arm.reset()
+    measured = sensor.measure(y)
+    n = int(round(duration / STEP))
+    log = {"time": [0.0], "angles": [measured[[0, 1]]], "pressures": [measured[[4, 5]]],
+           "true": [y[[0, 1]]], "reference": [list(core.outputs.joint_references)], "estimates": []}
+    t = 0.0
+    for _ in range(n):
+        out = core.step(measured[[0, 1]], measured[[4, 5]])
+        log["estimates"].append(core.friction_estimates)
+        y = arm.step(t, STEP, list(out.duties))
+        t += STEP
+        measured = sensor.measure(y)
+        for key, value in (("time", t), ("angles", measured[[0, 1]]), ("pressures", measured[[4, 5]]),
+                           ("true", y[[0, 1]]), ("reference", list(out.joint_references))):
+            log[key].append(value)
+    return {key: np.array(value) for key, value in log.items()}
+
+
+def test_savgol_weights_are_exact_for_cubics_and_match_scipy():
+    from scipy.signal import savgol_filter
+    weights = savgol_weights(9, 0.01)
+    t = np.arange(-4, 5) * 0.01
+    x = 1.0 - 2.0 * t + 3.0 * t ** 2 + 4.0 * t ** 3
+    assert weights @ x == pytest.approx([1.0, -2.0, 6.0], rel=1e-9, abs=1e-9)
+    signal = np.sin(np.arange(40) * 0.3)
+    for deriv in range(3):
+        interior = savgol_filter(signal, 9, 3, deriv=deriv, delta=0.01)[4:-4]
+        windows = np.lib.stride_tricks.sliding_window_view(signal, 9)
+        assert windows @ weights[deriv] == pytest.approx(interior, rel=1e-9, abs=1e-9)
+
+
+def test_fit_recovers_known_friction_from_noise_free_data():
+    plant = {**NO_JOINT_FRICTION, "pam_viscous_friction": 450.0, "pam_coulomb_friction": 3.0}
+    log = closed_loop(plant, {}, 10.0)
+    fit = fit_friction(log["time"], log["angles"], log["pressures"], training=(1.0, 7.0), validation=(7.0, 10.0))
+    for muscle in fit.muscles:
+        assert muscle.viscous == pytest.approx(450.0, rel=0.03)
+        assert muscle.coulomb == pytest.approx(3.0, rel=0.03)
+        assert muscle.validation_fit_pct > 95.0
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_fit_through_the_sensor_model_holds_the_truth_in_its_confidence_interval(seed):
+    log = closed_loop(NO_JOINT_FRICTION, {}, 20.0, SENSORS, seed)
+    fit = fit_friction(log["time"], log["angles"], log["pressures"], training=(1.0, 14.3), validation=(14.3, 20.0))
+    for muscle in fit.muscles:
+        assert abs(muscle.viscous - 300.0) <= muscle.viscous_ci
+        assert abs(muscle.coulomb - 2.0) <= muscle.coulomb_ci
+        # the interval says something: narrower than the estimate itself
+        assert muscle.viscous_ci < 0.3 * muscle.viscous and muscle.coulomb_ci < 0.3 * muscle.coulomb
+
+
+def test_adaptive_estimator_converges_on_the_nominal_plant_from_zero():
+    log = closed_loop(NO_JOINT_FRICTION, {**GAINS, "friction_adaptation": True}, 12.0, SENSORS)
+    assert log["estimates"][0] == pytest.approx([0.0] * 4, abs=50.0)
+    late = log["estimates"][-1000:].mean(axis=0)  # last 5 s: c1, c2 [N.s/m], Fc1, Fc2 [N]
+    assert late[:2] == pytest.approx([300.0, 300.0], rel=0.1)
+    assert late[2:] == pytest.approx([2.0, 2.0], rel=0.15)
+
+
+def test_adaptive_estimator_stays_within_its_bounds_on_a_plant_outside_them():
+    bound = 1000.0
+    log = closed_loop({"pam_viscous_friction": 3000.0}, {**GAINS, "friction_adaptation": True,
+                                                         "friction_viscous_bound": bound}, 6.0, SENSORS)
+    viscous, coulomb = log["estimates"][:, :2], log["estimates"][:, 2:]
+    assert viscous.min() >= 0.0 and coulomb.min() >= 0.0
+    assert viscous.max() == bound  # the projection held it there
+    assert coulomb.max() <= 30.0
+
+
+def test_controller_state_restores_the_adaptation():
+    core = PdFfPwmController({"friction_adaptation": True})
+    angles, pressures = np.array([2.146, 0.139]), np.array([1.9e5, 4.4e5])
+    rng = np.random.default_rng(0)
+    for k in range(80):
+        core.step(angles + 1e-3 * rng.standard_normal(2), pressures + 1e3 * rng.standard_normal(2))
+    state = core.get_state()
+    inputs = [(angles + 0.02 * math.sin(0.1 * k), pressures * (1.0 + 0.05 * math.cos(0.1 * k))) for k in range(60)]
+    first = [list(core.step(*i).duties) + core.friction_estimates for i in inputs]
+    core.set_state(state)
+    again = [list(core.step(*i).duties) + core.friction_estimates for i in inputs]
+    assert first == again
+    assert first[-1][4:] != [0.0] * 4  # the estimates moved, so the state carried them
+
+
+def test_friction_model_refuses_a_reference_without_an_offline_table():
+    with pytest.raises(ValueError, match="per-muscle friction model"):
+        PdFfPwmController({"trajectory": "inputs", "friction_adaptation": True})
+
+
+def test_controller_warns_once_when_it_asks_for_more_than_the_supply():
+    core = PdFfPwmController({"supply_pressure": 5.2e5})
+    for _ in range(5):  # joint 2 far below its reference: PAM 2 asks for far more than 5.2 bar
+        core.step((2.1467549799530254, 0.0), (1.9e5, 4.4e5))
+    warnings = core.pop_warnings()
+    assert len(warnings) == 1 and "PAM 2" in warnings[0] and "above the supply of 5.2 bar g" in warnings[0]
+    core.step((2.1467549799530254, 0.0), (1.9e5, 4.4e5))
+    assert core.pop_warnings() == []
+
+
+@pytest.mark.parametrize("scenario", ["pdff-spring-gear-identified", "pdff-spring-gear-adaptive"])
+def test_compensated_scenarios_beat_the_paper_on_both_joints(scenario, fmu_dir, tmp_path):
+    system = load_scenario(scenario)
+    assert system.components["plant"].parameters["angle_noise_std"] > 0.0  # through the sensors
+    result = run_system(system, tmp_path, fmu_dir, plot=False)
+    tracking, pressures = result.summary["tracking"], result.summary["pressure_tracking"]
+    # measured 0.17-0.18 / 0.20-0.23 deg across sensor seeds 1-3 and OpenBLAS kernels; seed 001: 1.08 / 0.26
+    assert tracking["joint1"]["rmse_deg"] <= 0.26 and tracking["joint2"]["rmse_deg"] <= 0.26
+    assert pressures["pam1"]["rmse_bar"] < 0.25 and pressures["pam2"]["rmse_bar"] < 0.25
+
+
+def test_identify_emits_what_the_scenario_runs_verbatim(env_fmus, run_cli, tmp_path):
+    out = tmp_path / "identify"
+    code, stdout, _ = run_cli("identify", "--plant", "spring-gear", "--duration", "8", "--emit", "pdff",
+                              "--set", "plant.sensor_seed=2", "--out", str(out))
+    assert code == 0, stdout
+    emitted = tomllib.loads((out / "pdff_friction.toml").read_text())
+    assert list(emitted) == ["controller"]  # the scenario's controller instance
+    values = emitted["controller"]
+    assert 200.0 < values["pam1_viscous_friction"] < 450.0 and 1.0 < values["pam2_coulomb_friction"] < 4.0
+    code, stdout, _ = run_cli("run", "pdff-spring-gear-identified", "--params", str(out / "pdff_friction.toml"),
+                              "--out", str(tmp_path / "run"), "--no-plots")
+    assert code == 0, stdout
+    import json
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["parameters"]["controller"]["pam1_viscous_friction"] == values["pam1_viscous_friction"]
+    assert summary["tracking"]["joint1"]["rmse_deg"] <= 0.26 and summary["tracking"]["joint2"]["rmse_deg"] <= 0.26
