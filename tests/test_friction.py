@@ -14,6 +14,7 @@ import pytest
 from fmus.pam_plant.sensors import Sensors
 from fmus.pam_plant.spring_gear_arm import SpringGearArm
 from fmus.pd_ff_pwm.cascade import PdFfPwmController
+from fmus.pd_ff_pwm.friction_adaptation import project_onto_box
 from fmus.pd_ff_pwm.friction_regression import savgol_weights
 from orchestrator.identification.friction import fit_friction
 from orchestrator.runner import run_system
@@ -28,7 +29,7 @@ SENSORS = dict(angle_noise_std=math.radians(0.03), angle_resolution=math.radians
 #: a plant whose only friction is the muscles' (joint friction off), so the truth is c and Fc
 NO_JOINT_FRICTION = dict(joint1_viscous_friction=0.0, joint2_viscous_friction=0.0,
                          joint1_coulomb_friction=0.0, joint2_coulomb_friction=0.0)
-GAINS = dict(joint2_kp=0.2, pam1_k_inner=45.0, pam2_k_inner=45.0)
+GAINS = dict(joint2_kp=0.2, joint2_kd=0.01, pam1_k_inner=45.0, pam2_k_inner=45.0)
 
 
 def closed_loop(plant, controller, duration, sensors=None, seed=1):
@@ -65,6 +66,20 @@ def test_savgol_weights_are_exact_for_cubics_and_match_scipy():
         interior = savgol_filter(signal, 9, 3, deriv=deriv, delta=0.01)[4:-4]
         windows = np.lib.stride_tricks.sliding_window_view(signal, 9)
         assert windows @ weights[deriv] == pytest.approx(interior, rel=1e-9, abs=1e-9)
+
+
+def test_projection_is_the_nearest_box_point_in_the_estimators_metric():
+    covariance = np.array([[1.0, -0.9], [-0.9, 1.0]])  # strongly correlated, as viscous vs Coulomb
+    information = np.linalg.inv(covariance)
+    lower, upper = np.zeros(2), np.array([3.0, 2.0])
+    grid = np.stack(np.meshgrid(np.linspace(0, 3, 301), np.linspace(0, 2, 201)), axis=-1).reshape(-1, 2)
+    for theta in ([-1.0, 1.5], [4.0, 3.0], [-0.5, -0.5], [1.0, 2.5], [1.0, 1.0]):
+        projected = project_onto_box(theta, covariance, lower, upper)
+        distance = lambda x: np.einsum("ij,jk,ik->i", x - theta, information, x - theta)
+        assert np.all(projected >= lower) and np.all(projected <= upper)
+        assert distance(projected[None])[0] <= distance(grid).min() + 1e-9
+    # one parameter held at its bound moves the other to its conditional estimate, not a plain clip
+    assert project_onto_box([-1.0, 1.0], covariance, lower, upper) == pytest.approx([0.0, 0.1])
 
 
 def test_fit_recovers_known_friction_from_noise_free_data():

@@ -30,6 +30,7 @@ from typing import Mapping, Sequence
 from fmus.common import spring_gear_kinematics as sgk
 from fmus.common.parameters import Parameter, resolve_parameters
 from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE
+from fmus.pd_ff_pwm.supply_monitor import SupplyMonitor
 from fmus.pd_ff_pwm.friction_adaptation import (ADAPTATION_SWITCH, ESTIMATE_NAMES, FRICTION_PARAMETERS,
                                                 MuscleFriction)
 from fmus.pd_ff_pwm.feedforward import MODEL_PARAMETERS, TORQUE_RATIOS, FeedforwardModel, FeedforwardTable
@@ -241,6 +242,7 @@ class PdFfPwmController:
                                  "friction_adaptation) needs mode 'cascade' with trajectory 'cosine' or 'csv'")
             self.friction = MuscleFriction(friction_values, self.switches["friction_adaptation"], self.model,
                                            self.table)
+        self.supply_monitor = SupplyMonitor(self.sample_time, self._supply)
         self._warnings: list = []
         self.reset()
 
@@ -257,6 +259,7 @@ class PdFfPwmController:
         self._warned_table_end = False
         self._warned_unreachable = False
         self._warned_supply = False
+        self.supply_monitor.reset()
         if self.friction is not None:
             self.friction.reset()
         self.outputs = CascadeOutputs([0.0] * 4, [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
@@ -281,6 +284,7 @@ class PdFfPwmController:
             state.extend(getattr(self, name))
         out = self.outputs
         state.extend(out.duties + out.pressure_references + out.pressure_feedforwards + out.joint_references)
+        state.extend(self.supply_monitor.get_state())
         if self.friction is not None:
             state.extend(self.friction.get_state())
         return state
@@ -289,7 +293,7 @@ class PdFfPwmController:
         """Restore a state from `get_state`."""
         state = [float(v) for v in state]
         friction_size = self.friction.state_size if self.friction is not None else 0
-        expected = 5 + 2 * len(self._STATE_LISTS) + 10 + friction_size
+        expected = 5 + 2 * len(self._STATE_LISTS) + 10 + SupplyMonitor.STATE_SIZE + friction_size
         if len(state) != expected or not all(math.isfinite(v) for v in state):
             raise ValueError(f"controller state must be {expected} finite numbers, got {len(state)}")
         self.sample_index = int(state[0])
@@ -303,8 +307,10 @@ class PdFfPwmController:
             position += 2
         values = state[position:position + 10]
         self.outputs = CascadeOutputs(values[0:4], values[4:6], values[6:8], values[8:10])
+        position += 10
+        self.supply_monitor.set_state(state[position:position + SupplyMonitor.STATE_SIZE])
         if self.friction is not None:
-            self.friction.set_state(state[position + 10:])
+            self.friction.set_state(state[position + SupplyMonitor.STATE_SIZE:])
 
     @property
     def friction_estimates(self) -> list:
@@ -375,6 +381,7 @@ class PdFfPwmController:
                 rate = (reference - self._previous_demand[j]) / self.sample_time
             self._previous_demand[j] = reference
             out.duties[2 * j], out.duties[2 * j + 1] = self.regulators[j].valve_duties(reference, measured[j], rate)
+            self._watch_supply(j, reference, measured[j])
             out.pressure_references[j] = reference * PASCAL_PER_BAR
             out.pressure_feedforwards[j] = 0.0
             out.joint_references[j] = 0.0
@@ -412,9 +419,15 @@ class PdFfPwmController:
             rate = self._kfeed[j] * feedforward_rate[j] if self._rate_feedforward else 0.0
             out.duties[2 * j], out.duties[2 * j + 1] = self.regulators[j].valve_duties(
                 pressure_reference, measured[j], rate)
+            self._watch_supply(j, pressure_reference, measured[j])
             out.pressure_references[j] = pressure_reference * PASCAL_PER_BAR
             out.pressure_feedforwards[j] = feedforward[j] * PASCAL_PER_BAR
             out.joint_references[j] = next_reference[j]
+
+    def _watch_supply(self, j, reference, measured) -> None:
+        warning = self.supply_monitor.observe(j, reference, measured, self.outputs.duties[2 * j])
+        if warning is not None:
+            self._warnings.append(f"t = {self.sample_instant(self.sample_index):.4f} s: {warning}")
 
     def _table_values(self):
         table = self.table

@@ -20,8 +20,10 @@ window centre (a delay of half a window), and
 
 (V_REF scales the viscous column to newtons, so both parameters share one covariance
 scale). A sample whose a-priori error is within the dead zone leaves the estimate
-alone (sensor noise); after each update the estimate is projected onto the box
-``0 <= c_i <= viscous_bound``, ``0 <= Fc_i <= coulomb_bound``.
+alone (sensor noise), and so does a sample where the muscle may be slack (its static
+force below `friction_regression.TAUT_FORCE`); after each update the estimate is projected onto the box
+``0 <= c_i <= viscous_bound``, ``0 <= Fc_i <= coulomb_bound`` in the estimator's own metric
+(`project_onto_box`).
 """
 from __future__ import annotations
 
@@ -35,7 +37,8 @@ from fmus.common.parameters import Parameter
 from fmus.common.rls import RecursiveLeastSquares
 from fmus.pd_ff_pwm.friction_regression import muscle_regression, savgol_weights
 
-__all__ = ["FRICTION_PARAMETERS", "ADAPTATION_SWITCH", "ESTIMATE_NAMES", "MuscleFriction", "V_REF"]
+__all__ = ["FRICTION_PARAMETERS", "ADAPTATION_SWITCH", "ESTIMATE_NAMES", "MuscleFriction", "V_REF",
+           "project_onto_box"]
 
 _INF = math.inf
 #: velocity that scales the viscous regressor [m/s]
@@ -192,15 +195,51 @@ class MuscleFriction:
         if self._count < self.window:
             return
         smooth = self.weights @ self._buffer  # rows: value, rate, acceleration; columns as the buffer
-        residuals, velocities = muscle_regression(
+        residuals, velocities, taut = muscle_regression(
             self.model, smooth[0, :2], smooth[1, :2], smooth[2, :2], smooth[0, 2:])
         for j, estimator in enumerate(self.estimators):
+            if not taut[j]:
+                continue
             v = velocities[j]
             estimator.update([v / V_REF, math.tanh(v / self.velocity_scale)], residuals[j])
             theta = estimator.parameters
-            projected = np.clip(theta, 0.0, self._scaled(self.bounds))
+            projected = project_onto_box(theta, estimator.covariance, np.zeros(2), self._scaled(self.bounds))
             if np.any(projected != theta):
                 state = estimator.get_state()
                 state[:2] = projected
                 estimator.set_state(state)
             self.estimates[j] = (projected[0] / V_REF, projected[1])
+
+
+def project_onto_box(theta, covariance, lower, upper):
+    """The point of the box [lower, upper] nearest to `theta` in the metric of covariance^-1.
+
+    Clipping each parameter on its own would not do: with correlated estimates (here the
+    viscous and Coulomb terms, nearly collinear while the velocity keeps one sign) every
+    update would move along the correlation and the clip would undo only half of it, a
+    ratchet that walks the estimate into a corner. In the P^-1 metric a parameter held at a
+    bound moves the others to their conditional estimates given it (Goodwin and Sin, 1984).
+    Every active set is tried (3^n of them; n = 2 here) and the nearest feasible point kept.
+    """
+    theta = np.asarray(theta, dtype=float)
+    if np.all(theta >= lower) and np.all(theta <= upper):
+        return theta
+    information = np.linalg.inv(covariance)
+    n = theta.size
+    best, best_distance = np.clip(theta, lower, upper), math.inf
+    for pattern in np.ndindex(*(3,) * n):  # per parameter: 0 free, 1 at lower, 2 at upper
+        held = np.array([k != 0 for k in pattern])
+        candidate = theta.copy()
+        candidate[held] = np.where(np.array(pattern)[held] == 1, lower[held], upper[held])
+        free = ~held
+        if held.any() and free.any():
+            shift = candidate[held] - theta[held]
+            gain = covariance[np.ix_(free, held)] @ np.linalg.inv(covariance[np.ix_(held, held)])
+            candidate[free] = theta[free] + gain @ shift
+        if np.any(candidate < lower - 1e-12) or np.any(candidate > upper + 1e-12):
+            continue
+        step = candidate - theta
+        distance = float(step @ information @ step)
+        if distance < best_distance:
+            best, best_distance = np.clip(candidate, lower, upper), distance
+    return best

@@ -16,7 +16,9 @@ model needs for the measured motion (inverse dynamics, friction not included unl
 the model's own ``friction_compensation`` is on, in which case c_i, Fc_i are what lies
 beyond it). The muscle friction of the plant acts against the muscle's static force
 (``F = F_static - c v - Fc tanh(v / v_s)``), so the residual is that friction; joint
-friction, referred to the muscle, shows up in it as well.
+friction, referred to the muscle, shows up in it as well. A muscle whose static force is
+below `TAUT_FORCE` is (nearly) slack: the plant's force is clamped at zero there, so the
+residual is not friction and such samples are left out.
 
 Derivatives are local cubic least-squares (Savitzky-Golay) fits over a window of
 samples; `savgol_weights` gives the weights of the fit's value and derivatives at the
@@ -31,10 +33,12 @@ import numpy as np
 from fmus.common import spring_gear_kinematics as sgk
 from fmus.common.pam import dmsp_static_force
 
-__all__ = ["savgol_weights", "muscle_regression", "friction_force"]
+__all__ = ["savgol_weights", "muscle_regression", "TAUT_FORCE"]
 
 #: polynomial order of the Savitzky-Golay fits
 POLYORDER = 3
+#: smallest static force of a sample the regression uses [N] (below it the muscle may be slack)
+TAUT_FORCE = 1.0
 
 
 def savgol_weights(window: int, sample_time: float, polyorder: int = POLYORDER) -> np.ndarray:
@@ -64,11 +68,6 @@ def savgol_weights(window: int, sample_time: float, polyorder: int = POLYORDER) 
     return np.vstack([solve[0], solve[1], 2.0 * solve[2]])
 
 
-def friction_force(velocity, viscous, coulomb, velocity_scale):
-    """``c v + Fc tanh(v / v_s)`` [N] (array or float)."""
-    return viscous * velocity + coulomb * np.tanh(np.asarray(velocity) / velocity_scale)
-
-
 def muscle_regression(model, angles, rates, accelerations, pressures):
     """Residual forces and muscle velocities of both muscles at one sample.
 
@@ -84,7 +83,8 @@ def muscle_regression(model, angles, rates, accelerations, pressures):
     Returns
     -------
     tuple
-        ``((y1, y2), (v1, v2))``: residual forces [N] and muscle velocities [m/s].
+        ``((y1, y2), (v1, v2), (taut1, taut2))``: residual forces [N], muscle velocities [m/s]
+        and whether each muscle is taut (static force >= `TAUT_FORCE`), i.e. the sample is usable.
     """
     eps1, eps2, required1, required2 = model.required_forces(angles, rates, accelerations)
     p = model.mechanism
@@ -94,4 +94,5 @@ def muscle_regression(model, angles, rates, accelerations, pressures):
     static1 = float(dmsp_static_force(eps1, pressures[0], model.coefficients))
     static2 = float(dmsp_static_force(eps2, pressures[1], model.coefficients))
     return ((static1 - required1, static2 - required2),
-            (rest * slope1 * rates[0], rest * slope2 * rates[1]))
+            (rest * slope1 * rates[0], rest * slope2 * rates[1]),
+            (static1 >= TAUT_FORCE, static2 >= TAUT_FORCE))

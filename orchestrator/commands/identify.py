@@ -4,6 +4,8 @@ Writes into --out: the run's ``results.csv`` / ``summary.json`` / plot, the raw 
 ``identification_raw.csv`` (time, valve voltage, joint angle in deg), ``identification.json``
 and ``identification_validation.png``; with ``--emit strpp`` also ``strpp_initial.toml``
 (the best ARX as STR-PP initial parameters, for `pamcosim run --params`).
+``--plant spring-gear`` identifies the muscle friction of a PD + FF scenario instead
+(`orchestrator.commands.identify_friction`).
 """
 from __future__ import annotations
 

@@ -126,7 +126,8 @@ def regression_data(time, angles, pressures, model: FeedforwardModel, window: in
     Returns
     -------
     tuple of arrays
-        residuals (n, 2) [N], velocities (n, 2) [m/s], joint rates (n, 2) [rad/s], arms (n, 2) [m/rad].
+        residuals (n, 2) [N], velocities (n, 2) [m/s], joint rates (n, 2) [rad/s], arms (n, 2) [m/rad],
+        taut (n, 2) bool (samples usable: the muscle not slack, `friction_regression.TAUT_FORCE`).
     """
     time = np.asarray(time, dtype=float)
     steps = np.diff(time)
@@ -139,18 +140,19 @@ def regression_data(time, angles, pressures, model: FeedforwardModel, window: in
            for j in range(2)]
     n = time.size
     residuals, velocities, arms = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
+    taut = np.zeros((n, 2), dtype=bool)
     rest = model.mechanism[sgk.PAM_REST_LENGTH]
     for k in range(n):
         theta = (smooth[0][0][k], smooth[1][0][k])
         rates = (smooth[0][1][k], smooth[1][1][k])
-        (y1, y2), (v1, v2) = muscle_regression(model, theta, rates, (smooth[0][2][k], smooth[1][2][k]),
-                                                (bar[0][k], bar[1][k]))
+        (y1, y2), (v1, v2), taut[k] = muscle_regression(model, theta, rates, (smooth[0][2][k], smooth[1][2][k]),
+                                                         (bar[0][k], bar[1][k]))
         residuals[k] = (y1, y2)
         velocities[k] = (v1, v2)
         arms[k] = (rest * sgk.joint1_transmission(theta[0], model.mechanism)[2],
                    rest * sgk.joint2_transmission(theta[1], model.mechanism)[2])
     rates = np.column_stack([smooth[0][1], smooth[1][1]])
-    return residuals, velocities, rates, arms
+    return residuals, velocities, rates, arms, taut
 
 
 def _least_squares(columns, y):
@@ -190,16 +192,19 @@ def fit_friction(time, angles, pressures, model: FeedforwardModel | None = None,
     time = np.asarray(time, dtype=float)
     dt = float(time[1] - time[0])
     window = 2 * int(round(window_s / dt / 2.0)) + 1
-    residuals, velocities, rates, arms = regression_data(time, angles, pressures, model, window)
+    residuals, velocities, rates, arms, taut = regression_data(time, angles, pressures, model, window)
     v_s = model.pam_friction_velocity_scale
     omega_s = 0.05  # rad/s, the joint tanh law's scale of the nominal model
-    train = (time >= training[0]) & (time <= training[1])
-    check = (time > validation[0]) & (time <= validation[1])
-    if train.sum() < 10 * BATCHES or check.sum() < 10:
+    train_all = (time >= training[0]) & (time <= training[1])
+    check_all = (time > validation[0]) & (time <= validation[1])
+    if train_all.sum() < 10 * BATCHES or check_all.sum() < 10:
         raise ValueError(f"friction fit: too few samples in training {training} s or validation {validation} s "
                          f"(record {time[0]:g}-{time[-1]:g} s)")
     muscles = []
     for j in range(2):
+        train, check = train_all & taut[:, j], check_all & taut[:, j]
+        if train.sum() < 10 * BATCHES or check.sum() < 10:
+            raise ValueError(f"friction fit: PAM {j + 1} is taut on too few samples")
         v, y = velocities[:, j], residuals[:, j]
         columns = np.column_stack([v, np.tanh(v / v_s)])
         theta = _least_squares(columns[train], y[train])
