@@ -157,7 +157,8 @@ def test_compensated_scenarios_beat_the_paper_on_both_joints(scenario, fmu_dir, 
     assert system.components["plant"].parameters["angle_noise_std"] > 0.0  # through the sensors
     result = run_system(system, tmp_path, fmu_dir, plot=False)
     tracking, pressures = result.summary["tracking"], result.summary["pressure_tracking"]
-    # measured 0.17-0.18 / 0.20-0.23 deg across sensor seeds 1-3 and OpenBLAS kernels; seed 001: 1.08 / 0.26
+    # measured 0.173-0.182 / 0.206-0.220 deg (pressures <= 0.064 bar) for sensor seeds 1, 2, 3, 5 under
+    # OPENBLAS_CORETYPE Haswell, Nehalem, Prescott (identical on each); seed 001: 1.08 / 0.26 deg
     assert tracking["joint1"]["rmse_deg"] <= 0.26 and tracking["joint2"]["rmse_deg"] <= 0.26
     assert pressures["pam1"]["rmse_bar"] < 0.25 and pressures["pam2"]["rmse_bar"] < 0.25
 
@@ -178,3 +179,31 @@ def test_identify_emits_what_the_scenario_runs_verbatim(env_fmus, run_cli, tmp_p
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["parameters"]["controller"]["pam1_viscous_friction"] == values["pam1_viscous_friction"]
     assert summary["tracking"]["joint1"]["rmse_deg"] <= 0.26 and summary["tracking"]["joint2"]["rmse_deg"] <= 0.26
+
+
+def test_fmu_state_replay_restores_the_estimator(fmu_dir):
+    from orchestrator.fmu_slave import FmuSlave
+    estimates = [f"{name}_estimate" for name in ("pam1_viscous_friction", "pam2_viscous_friction",
+                                                  "pam1_coulomb_friction", "pam2_coulomb_friction")]
+    slave = FmuSlave("controller", fmu_dir / "PdFfPwmController.fmu", STEP,
+                     ["joint1_angle", "joint2_angle", "pam1_pressure", "pam2_pressure"],
+                     ["pam1_inlet_duty", "pam1_exhaust_duty", "pam2_inlet_duty", "pam2_exhaust_duty", *estimates])
+    slave.setup(0.0, {"friction_adaptation": True})
+
+    def run(first, count):
+        rows = []
+        for k in range(first, first + count):  # a slow sweep of both joints with a little wobble
+            slave.set_inputs([2.1467 - 0.002 * k + 1e-3 * math.sin(0.7 * k), 0.1396 - 0.003 * k,
+                              1.9e5 + 300.0 * k + 800.0 * math.cos(0.5 * k), 4.4e5 - 200.0 * k])
+            slave.do_step(k * STEP, STEP)
+            rows.append(list(slave.get_outputs()))
+        return np.array(rows)
+
+    run(0, 80)
+    state = slave.get_state()
+    first = run(80, 60)
+    slave.set_state(state)
+    second = run(80, 60)
+    slave.terminate()
+    assert np.array_equal(first, second)
+    assert np.any(first[:, 4:] != 0.0)  # the estimator was running, so the state carried it

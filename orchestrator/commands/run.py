@@ -95,8 +95,10 @@ def apply_overrides(system, assignments, param_files) -> None:
 class ProgressBar:
     """A one-line progress bar on stderr (shown by the master only for runs longer than 1 s)."""
 
-    def __init__(self, stream=sys.stderr, width=30):
-        self.stream, self.width, self.shown = stream, width, False
+    def __init__(self, stream=None, width=30):
+        # sys.stderr looked up now, not at import: a host (pytest's capture) may have replaced it since
+        self.stream = stream if stream is not None else sys.stderr
+        self.width, self.shown = width, False
 
     def __call__(self, t, stop):
         done = min(1.0, t / stop) if stop > 0 else 1.0
