@@ -39,6 +39,10 @@ def test_identify_link2_recovers_its_zoh_arx_and_emits_it_for_strpp(env_fmus, tm
     assert np.array_equal(raw.valve_voltage, Prbs().at(raw.time))   # SignalSource FMU = Prbs
     assert len(raw.time) == 1001 and raw.sample_time == pytest.approx(0.01)
     assert "val. sim. fit %" in stdout and "ls_arx" in stdout
+    # seed 002's claim (NNARX best) is judged against this run's free-run ranking, in the report
+    place = document["ranking"].index("nnarx") + 1
+    verdict = document["seed002_verdict"]
+    assert verdict in stdout and (f"comes {place}. of 6" in verdict if place > 1 else "so does this run" in verdict)
 
 
 def test_identify_refits_a_saved_record(env_fmus, tmp_path, run_cli):

@@ -100,8 +100,9 @@ class FeedforwardModel:
         self._joint_velocity_scale = values["joint_friction_velocity_scale"]
         self._pam_friction = (values["pam_viscous_friction"], values["pam_coulomb_friction"],
                               values["pam_friction_velocity_scale"])
-        #: v_s of the muscle tanh Coulomb law [m/s]
+        #: v_s of the muscle tanh Coulomb law [m/s] and omega_s of the joint one [rad/s]
         self.pam_friction_velocity_scale = values["pam_friction_velocity_scale"]
+        self.joint_friction_velocity_scale = values["joint_friction_velocity_scale"]
         n1 = self.mechanism[sgk.PAM1_GEAR_RATIO]
         # seed 001 eq. (16) maps the PAM-1 torque by the absolute gear-2 rate, (T1+T2)/T2 = T1/T2 + 1
         self._joint1_torque_scale = 1.0 if torque_ratio == "link" else (n1 + 1.0) / n1

@@ -106,6 +106,9 @@ class MuscleFriction:
             self._inverse_gain.append(np.array(inverse_gain))
         self.sample_time = table.sample_time
         self.window = 2 * int(round(values["friction_window"] / self.sample_time / 2.0)) + 1
+        if self.adapt and self.window < 5:
+            raise ValueError(f"parameter 'friction_window' = {values['friction_window']!r} s gives a window of "
+                             f"{self.window} samples of {self.sample_time!r} s; the cubic fit needs at least 5")
         if self.adapt:
             self.weights = savgol_weights(self.window, self.sample_time)
             self.estimators = [RecursiveLeastSquares(

@@ -100,7 +100,7 @@ def run(args) -> int:
     from orchestrator.identification.data import RawRecord
     from orchestrator.identification.experiment import EXCITATION, experiment_system, run_experiment
     from orchestrator.identification.genetic import GaSettings
-    from orchestrator.identification.report import write_report, write_strpp_parameters
+    from orchestrator.identification.report import seed002_verdict, write_report, write_strpp_parameters
     from orchestrator.realtime import RealTimeSchedulingRefused
     from orchestrator.slave import SlaveError
     from orchestrator.system import ScenarioError
@@ -174,6 +174,9 @@ def run(args) -> int:
           f"validation {validation.n_samples} samples ({half:g}-{args.duration:g} s), "
           f"Ts = {training.sample_time:g} s")
     print(format_table(result))
+    verdict = seed002_verdict(result)
+    if verdict:
+        print(verdict)
     if args.emit == "strpp":
         try:
             name, model = result.best_arx()

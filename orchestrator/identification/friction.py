@@ -23,6 +23,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -194,7 +195,7 @@ def fit_friction(time, angles, pressures, model: FeedforwardModel | None = None,
     window = 2 * int(round(window_s / dt / 2.0)) + 1
     residuals, velocities, rates, arms, taut = regression_data(time, angles, pressures, model, window)
     v_s = model.pam_friction_velocity_scale
-    omega_s = 0.05  # rad/s, the joint tanh law's scale of the nominal model
+    omega_s = model.joint_friction_velocity_scale
     train_all = (time >= training[0]) & (time <= training[1])
     check_all = (time > validation[0]) & (time <= validation[1])
     if train_all.sum() < 10 * BATCHES or check_all.sum() < 10:
@@ -304,7 +305,7 @@ def write_controller_parameters(fit: FrictionFit, path, instances, comment: str 
     values = fit.controller_parameters()
     lines = [f"# {line}" for line in comment.splitlines()]
     for name in instances:
-        lines.append(f"[{name}]")
+        lines.append(f"[{name}]" if re.fullmatch(r"[A-Za-z0-9_-]+", name) else f"[{json.dumps(name)}]")
         lines += [f"{key} = {value!r}" for key, value in values.items()]
     Path(path).write_text("\n".join(lines) + "\n")
 

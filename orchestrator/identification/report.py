@@ -39,6 +39,9 @@ def write_report(result: IdentificationResult, out_dir: str | Path,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     document = result.to_dict()
+    verdict = seed002_verdict(result)
+    if verdict:
+        document["seed002_verdict"] = verdict
     if experiment is not None:
         document["experiment"] = dict(experiment)
     json_path = out_dir / "identification.json"
@@ -46,6 +49,23 @@ def write_report(result: IdentificationResult, out_dir: str | Path,
     plot_path = out_dir / "identification_validation.png"
     plot_validation(result, plot_path)
     return [json_path, plot_path]
+
+
+def seed002_verdict(result: IdentificationResult) -> str | None:
+    """Seed 002's claim (NNARX the best model) beside this run's ranking, or None without NNARX.
+
+    The ranking is by free-run (simulation) fit on the validation data, this project's criterion.
+    """
+    ranking = list(result.ranking)
+    if "nnarx" not in ranking:
+        return None
+    place = ranking.index("nnarx")
+    fit = result.metrics["nnarx"]["val_sim_fit_pct"]
+    if place == 0:
+        return f"seed 002 ranks NNARX best; so does this run by free-run validation fit ({fit:.1f} %)"
+    ahead = ", ".join(f"{name.upper()} {result.metrics[name]['val_sim_fit_pct']:.1f} %" for name in ranking[:place])
+    return (f"seed 002 ranks NNARX best; ranked by free-run validation fit, NNARX ({fit:.1f} %) comes "
+            f"{place + 1}. of {len(ranking)} here, behind {ahead}: the claim does not hold on this record")
 
 
 def plot_validation(result: IdentificationResult, path: str | Path) -> None:
