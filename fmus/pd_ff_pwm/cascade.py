@@ -14,6 +14,10 @@ Per controller sample k at ``t_k = start_time + k sample_time`` (models.md D.1, 
 P_ff comes from the offline `FeedforwardTable` of the reference trajectory (seed 001
 Sec. 3.2; ``trajectory`` = "cosine" or "csv"), or is computed online from reference
 inputs (``trajectory`` = "inputs"; rates and accelerations by backward differences).
+A per-muscle friction model (`friction_adaptation.MuscleFriction`: identified values, or
+adapted online with ``friction_adaptation``) adds its pressure and rate to P_ff when it has
+anything to add; otherwise nothing changes. Warnings (once each): a p_ref asked for above the
+supply, and a muscle that stalls below p_ref with its inlet open (`supply_monitor`).
 ``mode = "pressure"`` bypasses the outer loop: the inner loops track pressure demands
 given as inputs (seed 001 Figs. 10-11), with their backward-difference rate as the rate
 feed-forward.
@@ -30,12 +34,12 @@ from typing import Mapping, Sequence
 from fmus.common import spring_gear_kinematics as sgk
 from fmus.common.parameters import Parameter, resolve_parameters
 from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE
-from fmus.pd_ff_pwm.supply_monitor import SupplyMonitor
+from fmus.pd_ff_pwm.feedforward import MODEL_PARAMETERS, TORQUE_RATIOS, FeedforwardModel, FeedforwardTable
 from fmus.pd_ff_pwm.friction_adaptation import (ADAPTATION_SWITCH, ESTIMATE_NAMES, FRICTION_PARAMETERS,
                                                 MuscleFriction)
-from fmus.pd_ff_pwm.feedforward import MODEL_PARAMETERS, TORQUE_RATIOS, FeedforwardModel, FeedforwardTable
 from fmus.pd_ff_pwm.pressure_regulator import (SEED001_DUTY_GRID, SEED001_EXHAUST_ALPHA, SEED001_INLET_ALPHA,
                                                PressureRegulator)
+from fmus.pd_ff_pwm.supply_monitor import SupplyMonitor
 from fmus.pd_ff_pwm.trajectory import SEED001_TRAJECTORY, CosineTrajectory, CsvTrajectory
 
 __all__ = ["CONTROLLER_PARAMETERS", "PARAMETER_SETS", "MODES", "TRAJECTORIES", "TEXT_SETTINGS",
