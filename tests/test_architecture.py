@@ -26,6 +26,10 @@ LAYERS = (
 FMUS_IMPORTERS = {
     "orchestrator.interop.fmu_build": ("fmus.catalog",),            # building the FMUs
     "orchestrator.hil.plant_adapters": ("fmus.pam_plant",),         # the rig emulator serves plant cores
+    "orchestrator.identification.friction": ("fmus.common.spring_gear_kinematics",   # the friction fit
+                                             "fmus.pd_ff_pwm.feedforward",            # regresses on the
+                                             "fmus.pd_ff_pwm.friction_adaptation",    # controller's own
+                                             "fmus.pd_ff_pwm.friction_regression"),   # friction model
     "orchestrator.cosim.result": ("fmus.common.files",),            # the one atomic write
     "orchestrator.sweep.driver": ("fmus.common.files",),
     "orchestrator.sweep.worker": ("fmus.common.files",),
