@@ -32,6 +32,7 @@ Wrappers implement `initialize` (build the core from the parameters) and `step`.
 from __future__ import annotations
 
 import math
+from operator import attrgetter
 from typing import Any, Callable, Dict, Optional
 from xml.etree.ElementTree import Element, SubElement
 
@@ -94,6 +95,7 @@ def cls_default(cls):
     return {Integer: 0, Boolean: False, String: ""}[cls]
 
 
+_INF = math.inf
 _CAUSALITY = {c.name: c for c in Fmi2Causality}
 _VARIABILITY = {v.name: v for v in Fmi2Variability}
 
@@ -119,6 +121,12 @@ class PamFmuBase(Fmi2Slave):
     def __init__(self, **kwargs):
         self._by_type: Dict[type, Dict[int, Any]] = {Real: {}, Integer: {}, Boolean: {}, String: {}}
         self._settable: Optional[Dict[type, Dict[int, Any]]] = None
+        #: value references whose getter / setter is pythonfmu's plain attribute access
+        self._plain_get: set = set()
+        self._plain_set: set = set()
+        #: tuple of value references -> function reading / writing them (the Real hot path)
+        self._real_readers: Dict[tuple, Callable] = {}
+        self._real_writers: Dict[tuple, Callable] = {}
         super().__init__(**kwargs)
         self._units: Dict[int, tuple] = {}
         self._ranges: Dict[int, Dict[str, str]] = {}
@@ -195,9 +203,21 @@ class PamFmuBase(Fmi2Slave):
         return self._add_discrete(String, name, causality, description, start, variability)
 
     def register_variable(self, var, nested: bool = True):
+        plain_get, plain_set = var.getter is None and "." not in var.name, var.setter is None
         super().register_variable(var, nested)
-        self._by_type[type(var)][var.value_reference] = var
+        vr = var.value_reference
+        self._by_type[type(var)][vr] = var
+        if plain_get:
+            self._plain_get.add(vr)
+        if plain_set and var.setter is not None and "." not in var.name:
+            self._plain_set.add(vr)
+        self._real_readers.clear()
+        self._forget_settable()
+
+    def _forget_settable(self) -> None:
+        """The set of variables the host may set changed (registration, initialisation, state)."""
         self._settable = None
+        self._real_writers.clear()
 
     # ------------------------------------------------------------------ get and set
     def _refuse_call(self, message: str) -> None:
@@ -256,17 +276,27 @@ class PamFmuBase(Fmi2Slave):
             else:
                 var.setter(value)
 
-    # get_real and set_real are the hot path of every co-simulation step: plain loops, no
-    # extra call layer (the other types share `_get` / `_set`)
+    # get_real and set_real are the hot path of every co-simulation step. Each distinct tuple
+    # of value references gets, on its first use, one function that reads (an
+    # `operator.attrgetter` over the attribute names) or writes (one update of the
+    # instance's attribute dict) all of them: a call costs the same few C calls whatever the
+    # number of variables. References that need more (a bad one, a setter with side
+    # effects, a variable the host may not set now) take the checked loop of `_get`/`_set`.
     def get_real(self, vrs):
-        table = self._by_type[Real]
-        values = []
-        for vr in vrs:
-            var = table.get(vr)
-            if var is None:
-                return self._get(Real, vrs, float, math.nan)  # logs the bad reference
-            values.append(float(var.getter()))
-        return values
+        key = tuple(vrs)
+        read = self._real_readers.get(key)
+        if read is None:
+            read = self._real_reader(key)
+        return read()
+
+    def _real_reader(self, key: tuple) -> Callable:
+        table, plain = self._by_type[Real], self._plain_get
+        if key and all(vr in table and vr in plain for vr in key):
+            names = attrgetter(*(table[vr].local_name for vr in key))
+            read = (lambda: [names(self)]) if len(key) == 1 else (lambda: list(names(self)))
+            self._real_readers[key] = read
+            return read
+        return lambda: self._get(Real, key, float, math.nan)  # logs a bad reference; not cached
 
     def get_integer(self, vrs):
         return self._get(Integer, vrs, int, 0)
@@ -278,13 +308,20 @@ class PamFmuBase(Fmi2Slave):
         return self._get(String, vrs, str, "")
 
     def set_real(self, vrs, values):
-        table = (self._settable or self._settable_tables())[Real]
-        for vr, value in zip(vrs, values):
-            var = table.get(vr)
-            if var is None:
-                self._set(Real, [vr], [value])  # logs why it is refused
-            else:
-                var.setter(value)
+        key = tuple(vrs)
+        write = self._real_writers.get(key)
+        if write is None:
+            write = self._real_writer(key)
+        write(values)
+
+    def _real_writer(self, key: tuple) -> Callable:
+        table, plain = (self._settable or self._settable_tables())[Real], self._plain_set
+        if key and all(vr in table and vr in plain for vr in key):
+            names, store = tuple(table[vr].local_name for vr in key), self.__dict__
+            write = lambda values: store.update(zip(names, values))  # noqa: E731
+            self._real_writers[key] = write
+            return write
+        return lambda values: self._set(Real, key, values)  # logs why a reference is refused; not cached
 
     def set_integer(self, vrs, values):
         self._set(Integer, vrs, values)
@@ -357,36 +394,18 @@ class PamFmuBase(Fmi2Slave):
             return
         self._time = self._start_time
         self._initialized = True
-        self._settable = None
+        self._forget_settable()
 
     def terminate(self):
         self._terminated = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self._failure is not None:
-            self.log(f"doStep refused: {self._failure}", Fmi2Status.error)
-            return False
-        if self._call_error is not None:
-            self.log(f"doStep refused: the instance is in the error state after: {self._call_error}",
-                     Fmi2Status.error)
-            return False
-        if not self._initialized:
-            self.log("Illegal call sequence: doStep before exitInitializationMode", Fmi2Status.error)
-            return False
-        if self._terminated:
-            self.log("Illegal call sequence: doStep after terminate", Fmi2Status.error)
-            return False
-        if not (step_size > 0.0 and math.isfinite(step_size)):
-            self.log(f"doStep refused: communication step {step_size!r} s is not positive and finite",
-                     Fmi2Status.error)
-            return False
-        if not math.isfinite(current_time):
-            self.log(f"doStep refused: communication point {current_time!r} s is not finite", Fmi2Status.error)
-            return False
-        if abs(current_time - self._time) > 1e-9 * max(1.0, abs(self._time)):
-            self.log(f"doStep refused: step starts at t = {current_time!r} s but the FMU is at "
-                     f"t = {self._time!r} s", Fmi2Status.error)
-            return False
+        time = self._time
+        # the contract checks in one condition (NaN fails every comparison); `_refused_step`
+        # names what failed
+        if not (self._failure is None and self._call_error is None and self._initialized and not self._terminated
+                and 0.0 < step_size < _INF and abs(current_time - time) <= 1e-9 * max(1.0, abs(time))):
+            return self._refused_step(current_time, step_size)
         try:
             accepted = self.step(current_time, step_size)
         except Exception as error:
@@ -397,6 +416,23 @@ class PamFmuBase(Fmi2Slave):
             return False
         self._time = current_time + step_size
         return True
+
+    def _refused_step(self, current_time: float, step_size: float) -> bool:
+        """Log why `do_step` refuses this step (the first contract check that fails); False."""
+        if self._failure is not None:
+            return self.error(f"doStep refused: {self._failure}")
+        if self._call_error is not None:
+            return self.error(f"doStep refused: the instance is in the error state after: {self._call_error}")
+        if not self._initialized:
+            return self.error("Illegal call sequence: doStep before exitInitializationMode")
+        if self._terminated:
+            return self.error("Illegal call sequence: doStep after terminate")
+        if not (step_size > 0.0 and math.isfinite(step_size)):
+            return self.error(f"doStep refused: communication step {step_size!r} s is not positive and finite")
+        if not math.isfinite(current_time):
+            return self.error(f"doStep refused: communication point {current_time!r} s is not finite")
+        return self.error(f"doStep refused: step starts at t = {current_time!r} s but the FMU is at "
+                          f"t = {self._time!r} s")
 
     def initialize(self) -> None:
         """Validate parameters and build the core (override)."""
@@ -452,7 +488,7 @@ class PamFmuBase(Fmi2Slave):
                 setattr(self, var.local_name, value)
         self._time = state["time"]
         self._initialized = state["initialized"]
-        self._settable = None
+        self._forget_settable()
         self._terminated = state["terminated"]
         self._failure = state["failure"]
         self._call_error = state["call_error"]
@@ -516,6 +552,8 @@ class PamFmuBase(Fmi2Slave):
         """Record in `explicit_parameters` when the host sets `variable` (for wrappers whose
         named parameter set fills in only the values the host did not set). Returns it."""
         store = variable.setter
+        self._plain_set.discard(variable.value_reference)
+        self._forget_settable()
 
         def setter(value, name=variable.name):
             self.explicit_parameters.add(name)

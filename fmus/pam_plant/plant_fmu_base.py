@@ -2,6 +2,7 @@
 PamSpringGearArm): outputs through the sensor model, stepping with finite-input check and
 clamp warnings, state."""
 import math
+from operator import attrgetter
 
 import numpy as np
 
@@ -60,6 +61,7 @@ class PlantFmuBase(PamFmuBase):
         self.core = None
         self.sensors = None
         self._inputs = np.zeros(len(self.core_class.input_names))
+        self._read_inputs = attrgetter(*self.core_class.input_names)
         self._warned_clamped = set()
 
     def register_parameters(self):
@@ -83,23 +85,30 @@ class PlantFmuBase(PamFmuBase):
 
     def _publish(self, true_outputs):
         measured = self.sensors.measure(true_outputs) if self.sensors.active else true_outputs
-        for name, value in zip(self.core_class.output_names, measured):
-            setattr(self, name, float(value))
+        self.__dict__.update(zip(self.core_class.output_names, measured.tolist()))
 
     def step(self, current_time, step_size):
-        for index, name in enumerate(self.core_class.input_names):
-            value = getattr(self, name)
-            if not math.isfinite(value):
-                return self.error(f"{name} is not finite ({value!r}); step refused, state unchanged")
-            self._inputs[index] = value
-        self._publish(self.core.step(current_time, step_size, self._inputs))
-        for name in self.core.last_clamped_inputs:
+        values = self._read_inputs(self)
+        if type(values) is not tuple:
+            values = (values,)
+        if not all(map(math.isfinite, values)):
+            name, value = next((n, v) for n, v in zip(self.core_class.input_names, values) if not math.isfinite(v))
+            return self.error(f"{name} is not finite ({value!r}); step refused, state unchanged")
+        inputs = self._inputs
+        inputs[:] = values
+        core = self.core
+        self._publish(core.step(current_time, step_size, inputs))
+        if core.last_clamped_inputs:
+            self._warn_clamped(core.last_clamped_inputs)
+        return True
+
+    def _warn_clamped(self, names):
+        for name in names:
             if name not in self._warned_clamped:
                 self._warned_clamped.add(name)
                 unit = "" if self.input_unit == "1" else f" {self.input_unit}"
                 self.warn(f"{name} = {getattr(self, name)!r}{unit} is outside {self.input_range} and is "
                           "clamped (logged once per input)")
-        return True
 
     def core_state(self):
         return {"state": self.core.get_state().tolist(), "warned_clamped": sorted(self._warned_clamped),

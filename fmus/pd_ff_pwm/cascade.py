@@ -326,8 +326,19 @@ class PdFfPwmController:
 
     def pop_warnings(self) -> list:
         """Warnings raised since the last call (messages), then forgotten."""
+        if not self._warnings:
+            return []
         warnings, self._warnings = self._warnings, []
         return warnings
+
+    @property
+    def has_warnings(self) -> bool:
+        """Whether `pop_warnings` has anything to give."""
+        return bool(self._warnings)
+
+    def next_sample_index(self) -> int:
+        """k of the next sample (the one `step` runs)."""
+        return self.sample_index
 
     def sample_instant(self, index: int) -> float:
         """t_k of sample `index` [s]."""
@@ -359,14 +370,18 @@ class PdFfPwmController:
         theta1, theta2 = joint_angles
         p1, p2 = pam_pressures
         demand1, demand2 = demands
-        for name, value in (("joint1_angle", theta1), ("joint2_angle", theta2), ("pam1_pressure", p1),
-                            ("pam2_pressure", p2), ("demand 1", demand1), ("demand 2", demand2)):
-            if not math.isfinite(value):
-                raise ValueError(f"{name} is not finite ({value!r})")
+        isfinite = math.isfinite
+        if not (isfinite(theta1) and isfinite(theta2) and isfinite(p1) and isfinite(p2) and isfinite(demand1)
+                and isfinite(demand2)):
+            for name, value in (("joint1_angle", theta1), ("joint2_angle", theta2), ("pam1_pressure", p1),
+                                ("pam2_pressure", p2), ("demand 1", demand1), ("demand 2", demand2)):
+                if not isfinite(value):
+                    raise ValueError(f"{name} is not finite ({value!r})")
         measured = (p1 / PASCAL_PER_BAR, p2 / PASCAL_PER_BAR)
-        for j in range(2):
-            if measured[j] <= -self._atmosphere:
-                raise ValueError(f"pam{j + 1}_pressure = {pam_pressures[j]!r} Pa gauge is at or below vacuum")
+        vacuum = -self._atmosphere
+        if measured[0] <= vacuum or measured[1] <= vacuum:
+            j = 0 if measured[0] <= vacuum else 1
+            raise ValueError(f"pam{j + 1}_pressure = {pam_pressures[j]!r} Pa gauge is at or below vacuum")
         out = self.outputs
         if self.mode == "pressure":
             self._pressure_sample(measured, demands)

@@ -1,6 +1,7 @@
 """FMU wrapper: PdFfPwmController, the seed-001 PD + feed-forward cascade with a PWM inner
 pressure loop for the spring-gear arm (core: fmus.pd_ff_pwm.cascade)."""
 import math
+from operator import attrgetter
 
 from fmus.common import spring_gear_kinematics as sgk
 from fmus.fmu_base import PamFmuBase
@@ -13,6 +14,7 @@ _MEASUREMENTS = ("joint1_angle", "joint2_angle", "pam1_pressure", "pam2_pressure
 _DEMANDS = {"inputs": ("joint1_angle_demand", "joint2_angle_demand"),
             "pressure": ("pam1_pressure_demand", "pam2_pressure_demand")}
 _DUTIES = ("pam1_inlet_duty", "pam1_exhaust_duty", "pam2_inlet_duty", "pam2_exhaust_duty")
+_ESTIMATES = tuple(f"{name}_estimate" for name in ESTIMATE_NAMES)
 
 
 class PdFfPwmController(PamFmuBase):
@@ -73,7 +75,6 @@ class PdFfPwmController(PamFmuBase):
         ):
             self.add_real(name, "output", unit, text, variability="discrete")
         self.core = None
-        self._demand_names = None
 
     # ------------------------------------------------------------------ life cycle
     def initialize(self):
@@ -94,50 +95,57 @@ class PdFfPwmController(PamFmuBase):
         for name in cascade.PARAMETER_SETS["tuned"]:  # show the gains in use
             value = self.core.switches[name] if name in cascade.SWITCH_SETTINGS else self.core.parameters[name]
             setattr(self, name, value)
-        if self.core.mode == "pressure":
-            self._demand_names = _DEMANDS["pressure"]
-        elif self.core.trajectory_kind == "inputs":
-            self._demand_names = _DEMANDS["inputs"]
+        core = self.core
+        if core.mode == "pressure":
+            demand_names = _DEMANDS["pressure"]
+        elif core.trajectory_kind == "inputs":
+            demand_names = _DEMANDS["inputs"]
         else:
-            self._demand_names = None
-        self._publish()
+            demand_names = ()
+        # bound once: the inputs the step reads, and the sample the clock runs with them held
+        self._input_names = _MEASUREMENTS + demand_names
+        self._read_inputs = attrgetter(*self._input_names)
+        self._held = (0.0,) * len(self._input_names)
+        no_demand = (0.0, 0.0)
+
+        def sample():
+            held = self._held
+            core.step(held[0:2], held[2:4], held[4:6] if demand_names else no_demand)
+
+        self._sample = sample
+        self._publish(estimates=True)
 
     def step(self, current_time, step_size):
-        names = _MEASUREMENTS + (self._demand_names or ())
-        for name in names:
-            value = getattr(self, name)
-            if not math.isfinite(value):
-                self._close_valves()
-                return self.error(f"{name} is not finite ({value!r}): step refused, valves commanded closed, "
-                                  "controller state unchanged")
+        self._held = held = self._read_inputs(self)
+        if not all(map(math.isfinite, held)):
+            name, value = next((n, v) for n, v in zip(self._input_names, held) if not math.isfinite(v))
+            self._close_valves()
+            return self.error(f"{name} is not finite ({value!r}): step refused, valves commanded closed, "
+                              "controller state unchanged")
         core = self.core
-        angles = (self.joint1_angle, self.joint2_angle)
-        pressures = (self.pam1_pressure, self.pam2_pressure)
-        demands = (getattr(self, self._demand_names[0]), getattr(self, self._demand_names[1])) \
-            if self._demand_names else (0.0, 0.0)
-        if not self.run_samples(current_time, step_size, next_index=lambda: core.sample_index,
-                                instant=core.sample_instant, sample=lambda: core.step(angles, pressures, demands),
-                                sample_time=core.sample_time, save=core.get_state, restore=core.set_state,
+        if not self.run_samples(current_time, step_size, next_index=core.next_sample_index,
+                                instant=core.sample_instant, sample=self._sample, sample_time=core.sample_time,
+                                save=core.get_state, restore=core.set_state,
                                 refused_note="; valves commanded closed"):
             self._close_valves()
             return False
-        for message in core.pop_warnings():
-            self.warn(message)
+        if core.has_warnings:
+            for message in core.pop_warnings():
+                self.warn(message)
         self._publish()
         return True
 
     def _close_valves(self):
-        for name in _DUTIES:
-            setattr(self, name, 0.0)
+        self.pam1_inlet_duty = self.pam1_exhaust_duty = self.pam2_inlet_duty = self.pam2_exhaust_duty = 0.0
 
-    def _publish(self):
+    def _publish(self, estimates=False):
         out = self.core.outputs
         self.pam1_inlet_duty, self.pam1_exhaust_duty, self.pam2_inlet_duty, self.pam2_exhaust_duty = out.duties
         self.pam1_pressure_reference, self.pam2_pressure_reference = out.pressure_references
         self.pam1_pressure_feedforward, self.pam2_pressure_feedforward = out.pressure_feedforwards
         self.joint1_reference, self.joint2_reference = out.joint_references
-        for name, value in zip(ESTIMATE_NAMES, self.core.friction_estimates):  # FRICTION_PARAMETERS order
-            setattr(self, f"{name}_estimate", value)
+        if estimates or self.core.friction is not None:  # constant without the friction model
+            self.__dict__.update(zip(_ESTIMATES, self.core.friction_estimates))  # FRICTION_PARAMETERS order
 
     # ------------------------------------------------------------------ FMU state
     def core_state(self):

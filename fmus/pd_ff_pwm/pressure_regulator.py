@@ -17,9 +17,8 @@ dead time (31) and the tolerance band (32) and selects one valve (never both).
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from typing import Sequence
-
-import numpy as np
 
 __all__ = ["SEED001_DUTY_GRID", "SEED001_INLET_ALPHA", "SEED001_EXHAUST_ALPHA", "PressureRegulator"]
 
@@ -29,6 +28,31 @@ SEED001_DUTY_GRID = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 SEED001_INLET_ALPHA = (0.2, 0.4, 0.7, 1.1, 1.3, 1.5, 2.0, 2.2, 2.5, 2.8)
 #: seed 001 alpha of the exhaust valve for u = -0.1 ... -1 [1/s]
 SEED001_EXHAUST_ALPHA = (-0.3, -0.5, -0.9, -1.4, -1.7, -1.9, -2.6, -2.9, -3.2, -3.6)
+
+
+def interpolate(x: float, xp: Sequence[float], fp: Sequence[float]) -> float:
+    """``numpy.interp(x, xp, fp)`` for one float `x`, in Python floats, bit for bit.
+
+    `xp` strictly increasing; below ``xp[0]`` gives ``fp[0]``, from ``xp[-1]`` on
+    ``fp[-1]``; inside, the segment's slope times the offset plus its start value, the
+    same operations in the same order as numpy (no call into numpy per sample).
+    """
+    if x != x:
+        return x
+    if x < xp[0]:
+        return fp[0]
+    if x >= xp[-1]:
+        return fp[-1]
+    j = bisect_right(xp, x) - 1
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    value = slope * (x - xp[j]) + fp[j]
+    if value != value:  # numpy's fallback for a non-finite slope
+        value = slope * (x - xp[j + 1]) + fp[j + 1]
+        if value != value and fp[j] == fp[j + 1]:
+            value = fp[j]
+    return value
 
 
 def _check_table(name: str, values: Sequence[float], sign: float) -> list:
@@ -134,7 +158,7 @@ class PressureRegulator:
             raise ValueError(f"duty must lie in [-1, 1], got {duty!r}")
         inflating = duty >= 0.0
         table = self._inlet if inflating else self._exhaust
-        alpha = float(np.interp(abs(duty), self._duty, table))
+        alpha = interpolate(abs(duty), self._duty, table)
         upstream, decay = self._upstream(inflating, pressure)
         return (alpha if inflating else -alpha) * upstream * decay
 
@@ -160,7 +184,7 @@ class PressureRegulator:
         if alpha_required >= table[-1]:
             magnitude = self._duty[-1]
         else:
-            magnitude = float(np.interp(alpha_required, table, self._duty))
+            magnitude = interpolate(alpha_required, table, self._duty)
         return magnitude if inflating else -magnitude
 
     # ------------------------------------------------------------------ eqs. (28), (31), (32)
