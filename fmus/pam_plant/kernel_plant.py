@@ -66,6 +66,7 @@ class KernelPlant:
         self._parameters = parameters
         self._vector = vector
         self._state = np.empty(self.kernel.STATE_SIZE)
+        self._step_given = self._step_rounded = math.nan  # the last dt given to `step`, and its rounding
         self.reset()
         self.kernel.advance(self._state, idle_inputs, 0.0, self._vector)
         self.kernel.derivatives(self._state, idle_inputs, self._vector)
@@ -112,9 +113,11 @@ class KernelPlant:
         FloatingPointError
             If the integration diverged (state left as before the call).
         """
-        if not dt >= 0.0 or dt == math.inf:
-            raise ValueError(f"step size dt must be finite and >= 0, got {dt!r}")
-        dt = quantise_time(dt)
+        if dt != self._step_given:  # the same step every time in a co-simulation: rounded once
+            if not dt >= 0.0 or dt == math.inf:
+                raise ValueError(f"step size dt must be finite and >= 0, got {dt!r}")
+            self._step_given, self._step_rounded = dt, quantise_time(dt)
+        dt = self._step_rounded
         u = np.asarray(inputs, dtype=np.float64)
         if u.shape != (len(self.input_names),):
             raise ValueError(f"expected {len(self.input_names)} inputs {self.input_names}, got shape {u.shape}")
