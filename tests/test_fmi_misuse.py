@@ -216,3 +216,23 @@ def test_tunable_parameter_is_accepted_after_initialisation(fmu_dir):
         inst.free()
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def test_a_reference_tuple_set_before_initialisation_is_refused_after_it(extracted):
+    """set_real keeps one writer per tuple of references: the writer a fixed parameter got
+    before initialisation must not outlive it (the first set is accepted, the same call after
+    exitInitializationMode is refused and changes nothing)."""
+    folder, md = extracted
+    fixed = pick(md, "parameter", variability="fixed")
+    if fixed is None:
+        pytest.skip("no fixed Real parameter")
+    inst = Instance(folder, md, "cached")
+    assert inst.call("setupExperiment", None, 0.0) == OK
+    assert inst.call("enterInitializationMode") == OK
+    value = inst.fmu.getReal([fixed.valueReference])[0]
+    assert inst.call("setReal", [fixed.valueReference], [value]) == OK and not inst.errors()
+    assert inst.call("exitInitializationMode") == OK
+    status = inst.call("setReal", [fixed.valueReference], [value + 1.0])
+    assert inst.fmu.getReal([fixed.valueReference])[0] == value
+    expect_refused(inst, status, fixed.name, "fixed parameter")
+    inst.free()

@@ -303,3 +303,34 @@ def test_pressure_mode_tracks_demands_with_their_rate_as_feedforward():
     assert out.duties[0] == 1.0 and out.duties[2] == 0.0 and out.duties[3] > 0.0
     assert out.pressure_references == pytest.approx([2.2e5, 1.7e5], rel=1e-15)
     assert out.joint_references == [0.0, 0.0]
+
+
+def test_interpolate_is_numpy_interp_bit_for_bit():
+    """The regulator's per-sample interpolation in Python floats gives numpy.interp's bits:
+    inside segments, on the grid points, outside both ends."""
+    from fmus.pd_ff_pwm.pressure_regulator import SEED001_INLET_ALPHA, interpolate
+    xp = [0.0, *SEED001_INLET_ALPHA]
+    fp = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
+    rng = np.random.default_rng(7)
+    points = np.concatenate([rng.uniform(-0.5, 3.5, 20000), xp, np.nextafter(xp, 10.0), np.nextafter(xp, -10.0)])
+    ours = np.array([interpolate(float(x), xp, fp) for x in points])
+    assert np.array_equal(ours.view(np.int64), np.interp(points, xp, fp).view(np.int64))
+
+
+def test_snapshot_restores_every_value_step_changes():
+    """After snapshot, samples (with a supply warning and the stall monitor running), and
+    restore_snapshot, the complete state is the one at the snapshot, and the next samples
+    repeat bit for bit."""
+    controller = PdFfPwmController()
+    for k in range(30):
+        controller.step((2.14 - 0.01 * k, 0.14), (1.9e5, 2.9e5))
+    before, snapshot = controller.get_state(), controller.snapshot()
+
+    def run():
+        return [list(controller.step((2.0 + 0.003 * k, -0.5), (1.0e5 + 900.0 * k, 2.99e5)).duties) for k in range(40)]
+
+    first = run()
+    assert controller.get_state() != before and controller.pop_warnings()  # p_ref above the supply
+    controller.restore_snapshot(snapshot)
+    assert controller.get_state() == before
+    assert run() == first

@@ -316,6 +316,28 @@ class PdFfPwmController:
         if self.friction is not None:
             self.friction.set_state(state[position + SupplyMonitor.STATE_SIZE:])
 
+    def snapshot(self) -> tuple:
+        """The state `step` changes, cheaply copied (for going back after a refused step;
+        `get_state` is the complete, serialisable form)."""
+        out, monitor = self.outputs, self.supply_monitor
+        return (self.sample_index, self._history, self._warned_table_end, self._warned_unreachable,
+                self._warned_supply, self._previous_error[:], self._error_rate[:], self._previous_demand[:],
+                self._older_demand[:], self._previous_feedforward[:], out.duties[:], out.pressure_references[:],
+                out.pressure_feedforwards[:], out.joint_references[:], monitor.warned, monitor.streak[:],
+                monitor.streak_start[:], self.friction.get_state() if self.friction is not None else None)
+
+    def restore_snapshot(self, snapshot: tuple) -> None:
+        """Go back to a `snapshot`."""
+        (self.sample_index, self._history, self._warned_table_end, self._warned_unreachable, self._warned_supply,
+         self._previous_error, self._error_rate, self._previous_demand, self._older_demand,
+         self._previous_feedforward, duties, references, feedforwards, joint_references, warned, streak,
+         streak_start, friction) = snapshot
+        self.outputs = CascadeOutputs(duties, references, feedforwards, joint_references)
+        monitor = self.supply_monitor
+        monitor.warned, monitor.streak, monitor.streak_start = warned, streak, streak_start
+        if friction is not None:
+            self.friction.set_state(friction)
+
     @property
     def friction_estimates(self) -> list:
         """The per-muscle friction model in use: c_1, c_2 [N.s/m], Fc_1, Fc_2 [N] (`ESTIMATE_NAMES`)."""

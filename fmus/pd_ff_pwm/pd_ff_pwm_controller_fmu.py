@@ -125,7 +125,7 @@ class PdFfPwmController(PamFmuBase):
         core = self.core
         if not self.run_samples(current_time, step_size, next_index=core.next_sample_index,
                                 instant=core.sample_instant, sample=self._sample, sample_time=core.sample_time,
-                                save=core.get_state, restore=core.set_state,
+                                save=core.snapshot, restore=core.restore_snapshot,
                                 refused_note="; valves commanded closed"):
             self._close_valves()
             return False

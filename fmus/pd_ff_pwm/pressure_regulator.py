@@ -212,7 +212,22 @@ class PressureRegulator:
         """
         if abs(reference - pressure) <= self.tolerance_band:  # eq. (32)
             return 0.0, 0.0
-        duty = self.duty_for_rate(self.required_rate(reference, pressure, reference_rate), pressure)
+        # `required_rate`, `duty_for_rate` and `_upstream` inlined: the same operations, once per sample
+        rate = reference_rate + self.k_inner * (reference - pressure)
+        inflating = rate >= 0.0
+        absolute = pressure + self.atmospheric_pressure
+        if inflating:
+            upstream, decay = self.supply_absolute, math.exp(-self.inlet_beta * absolute / self.supply_absolute)
+            table = self._inlet
+        else:
+            upstream, decay = absolute, math.exp(-self.exhaust_beta * self.atmospheric_pressure / absolute)
+            table = self._exhaust
+        alpha_required = abs(rate) / (upstream * decay)
+        if alpha_required >= table[-1]:
+            magnitude = self._duty[-1]
+        else:
+            magnitude = interpolate(alpha_required, table, self._duty)
+        duty = magnitude if inflating else -magnitude
         magnitude = abs(duty)
         if magnitude == 0.0:
             return 0.0, 0.0
