@@ -127,6 +127,7 @@ class PamFmuBase(Fmi2Slave):
         #: tuple of value references -> function reading / writing them (the Real hot path)
         self._real_readers: Dict[tuple, Callable] = {}
         self._real_writers: Dict[tuple, Callable] = {}
+        self._readers: Dict[tuple, Callable] = {}  # (type, references) -> reader, the other types
         super().__init__(**kwargs)
         self._units: Dict[int, tuple] = {}
         self._ranges: Dict[int, Dict[str, str]] = {}
@@ -212,6 +213,7 @@ class PamFmuBase(Fmi2Slave):
         if plain_set and var.setter is not None and "." not in var.name:
             self._plain_set.add(vr)
         self._real_readers.clear()
+        self._readers.clear()
         self._forget_settable()
 
     def _forget_settable(self) -> None:
@@ -290,22 +292,44 @@ class PamFmuBase(Fmi2Slave):
         return read()
 
     def _real_reader(self, key: tuple) -> Callable:
-        table, plain = self._by_type[Real], self._plain_get
+        names = self._plain_names(Real, key)
+        if names is None:
+            return lambda: self._get(Real, key, float, math.nan)  # logs a bad reference; not cached
+        read = (lambda: [names(self)]) if len(key) == 1 else (lambda: list(names(self)))
+        self._real_readers[key] = read
+        return read
+
+    def _plain_names(self, kind, key: tuple):
+        """`operator.attrgetter` of the attributes behind `key` if every reference is a `kind`
+        variable read by plain attribute access, else None."""
+        table, plain = self._by_type[kind], self._plain_get
         if key and all(vr in table and vr in plain for vr in key):
-            names = attrgetter(*(table[vr].local_name for vr in key))
-            read = (lambda: [names(self)]) if len(key) == 1 else (lambda: list(names(self)))
-            self._real_readers[key] = read
-            return read
-        return lambda: self._get(Real, key, float, math.nan)  # logs a bad reference; not cached
+            return attrgetter(*(table[vr].local_name for vr in key))
+        return None
+
+    def _get_converted(self, kind, vrs, convert, fallback):
+        """get_integer/get_boolean/get_string: one cached reader per tuple of references,
+        converting each value (a host that observes every variable, as libcosim does, calls
+        these at every step)."""
+        key = (kind, tuple(vrs))
+        read = self._readers.get(key)
+        if read is None:
+            names = self._plain_names(kind, key[1])
+            if names is None:
+                return self._get(kind, vrs, convert, fallback)  # logs a bad reference
+            read = (lambda: [convert(names(self))]) if len(key[1]) == 1 else \
+                (lambda: list(map(convert, names(self))))
+            self._readers[key] = read
+        return read()
 
     def get_integer(self, vrs):
-        return self._get(Integer, vrs, int, 0)
+        return self._get_converted(Integer, vrs, int, 0)
 
     def get_boolean(self, vrs):
-        return self._get(Boolean, vrs, bool, False)
+        return self._get_converted(Boolean, vrs, bool, False)
 
     def get_string(self, vrs):
-        return self._get(String, vrs, str, "")
+        return self._get_converted(String, vrs, str, "")
 
     def set_real(self, vrs, values):
         key = tuple(vrs)

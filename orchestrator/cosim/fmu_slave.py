@@ -191,6 +191,14 @@ class FmuSlave(Slave):
             raise SlaveError(f"{self.name}: fmpy did not prepare the FMI functions of {self.path.name}")
         return functions
 
+    def _untyped_functions(self) -> tuple:
+        """fmi2SetReal, fmi2GetReal and fmi2DoStep of the same library without argument types,
+        for the stepper: it passes only C values (``c_void_p``, ``c_size_t``, ctypes arrays and
+        pointers, the times as ``c_double``, 1 as int), so ctypes has no argument types to check;
+        the result is ctypes' default int, the fmi2Status."""
+        dll = self._fmu.dll
+        return tuple(type(f)((f.__name__, dll)) for f in self._raw_functions())
+
     def _prepare_hot_path(self) -> None:
         n_in, n_out = len(self.inputs), len(self.outputs)
         self._in_vr = (ctypes.c_uint * max(n_in, 1))(*[self.variables[s.name].valueReference for s in self.inputs])
@@ -234,19 +242,24 @@ class FmuSlave(Slave):
         and a step allocates nothing."""
         check_stepper_arguments(self, source, input_index, outputs)
         self._bind_outputs(outputs)
-        component, set_real, do_step, get_real = self._component, self._set_real, self._do_step, self._get_real
-        in_vr, n_in, in_buf, in_view = self._in_vr, self._n_in, self._in_buf, self._input_values
-        out_vr, n_out, out_buf = self._out_vr, self._n_out, self._out_buf
+        set_real, get_real, do_step = self._untyped_functions()
+        # every argument already a C value: ctypes passes them without converting anything
+        component = ctypes.c_void_p(self._component)
+        n_in, n_out = self._n_in, self._n_out
+        in_count, out_count = ctypes.c_size_t(n_in), ctypes.c_size_t(n_out)
+        in_vr, in_buf, in_view = self._in_vr, self._in_buf, self._input_values
+        out_vr, out_buf = self._out_vr, self._out_buf
+        double = ctypes.c_double
         fail = self._raise_status
 
         def step(t: float, h: float) -> None:
             if n_in:
                 source.take(input_index, out=in_view)
-                if (status := set_real(component, in_vr, n_in, in_buf)) > 1:
+                if (status := set_real(component, in_vr, in_count, in_buf)) > 1:
                     fail("fmi2SetReal", status, t)
-            if (status := do_step(component, t, h, 1)) > 1:
+            if (status := do_step(component, double(t), double(h), 1)) > 1:  # 1: fmi2Boolean (int)
                 fail("doStep", status, t)
-            if n_out and (status := get_real(component, out_vr, n_out, out_buf)) > 1:
+            if n_out and (status := get_real(component, out_vr, out_count, out_buf)) > 1:
                 fail("fmi2GetReal", status, t)
 
         return step
