@@ -543,7 +543,7 @@ class PamFmuBase(Fmi2Slave):
         instant : callable
             k -> t_k [s].
         sample : callable
-            Runs sample `next_index()` and advances the index.
+            Runs sample `next_index()` and advances the index by one.
         sample_time : float
             Ts [s], for the warning.
         save, restore : callable
@@ -555,17 +555,20 @@ class PamFmuBase(Fmi2Slave):
             True if every due sample ran; False (logged) if the step is refused.
         """
         end = current_time + step_size
-        tolerance = 1e-9 * max(1.0, abs(end))
-        first = next_index()
-        if instant(first) < end - tolerance:
+        limit = end - 1e-9 * max(1.0, abs(end))
+        first = index = next_index()
+        if instant(index) < limit:  # a sample is due: the clock costs a few calls per sample
             saved = save()
             try:
-                while instant(next_index()) < end - tolerance:
+                sample()
+                index += 1
+                while instant(index) < limit:
                     sample()
+                    index += 1
             except Exception as error:  # any failure: the state goes back to the step's start
                 restore(saved)
                 return self.error(f"controller sample at t = {instant(first)!r} s refused: {error}{refused_note}")
-        count = next_index() - first
+        count = index - first
         if count > 1 and not self._warned_long_step:
             self._warned_long_step = True
             self.warn(f"communication step {step_size!r} s spans {count} samples of sample_time "

@@ -440,26 +440,28 @@ class PdFfPwmController:
             feedforward, feedforward_rate, reference = self._online_values(demands)
             next_reference = reference
         first = self._history == 0
-        tau, ts = self._tau, self.sample_time
-        for j in range(2):
+        tau, ts, supply = self._tau, self.sample_time, self._supply
+        previous_error, error_rates = self._previous_error, self._error_rate
+        kp, kd, kfeed, rate_feedforward = self._kp, self._kd, self._kfeed, self._rate_feedforward
+        duties = out.duties
+        for j in (0, 1):
             error = (reference[j] - angles[j]) / _DEG
             if first:
                 error_rate = 0.0
             else:  # backward difference through tau_d e' + e' = de/dt, backward Euler
-                error_rate = (tau * self._error_rate[j] + (error - self._previous_error[j])) / (tau + ts)
-            self._previous_error[j] = error
-            self._error_rate[j] = error_rate
-            correction = self._kp[j] * error + self._kd[j] * error_rate
-            demand = self._kfeed[j] * feedforward[j] + JOINT_SIGNS[j] * correction
-            if demand > self._supply and not self._warned_supply:
+                error_rate = (tau * error_rates[j] + (error - previous_error[j])) / (tau + ts)
+            previous_error[j] = error
+            error_rates[j] = error_rate
+            correction = kp[j] * error + kd[j] * error_rate
+            demand = kfeed[j] * feedforward[j] + JOINT_SIGNS[j] * correction
+            if demand > supply and not self._warned_supply:
                 self._warned_supply = True
                 self._warnings.append(f"t = {self.sample_instant(self.sample_index):.4f} s: PAM {j + 1} asks for "
-                                      f"p_ref = {demand:.3f} bar g, above the supply of {self._supply:g} bar g; "
+                                      f"p_ref = {demand:.3f} bar g, above the supply of {supply:g} bar g; "
                                       "clipped to the supply (reported once)")
-            pressure_reference = self._clip(demand)
-            rate = self._kfeed[j] * feedforward_rate[j] if self._rate_feedforward else 0.0
-            out.duties[2 * j], out.duties[2 * j + 1] = self.regulators[j].valve_duties(
-                pressure_reference, measured[j], rate)
+            pressure_reference = min(max(demand, 0.0), supply)  # `_clip`
+            rate = kfeed[j] * feedforward_rate[j] if rate_feedforward else 0.0
+            duties[2 * j], duties[2 * j + 1] = self.regulators[j].valve_duties(pressure_reference, measured[j], rate)
             self._watch_supply(j, pressure_reference, measured[j])
             out.pressure_references[j] = pressure_reference * PASCAL_PER_BAR
             out.pressure_feedforwards[j] = feedforward[j] * PASCAL_PER_BAR
