@@ -250,11 +250,11 @@ class FmuSlave(Slave):
         in_vr, in_buf, in_view = self._in_vr, self._in_buf, self._input_values
         out_vr, out_buf = self._out_vr, self._out_buf
         double = ctypes.c_double
-        fail = self._raise_status
+        fail, take = self._raise_status, source.take
 
         def step(t: float, h: float) -> None:
             if n_in:
-                source.take(input_index, out=in_view)
+                take(input_index, out=in_view)
                 if (status := set_real(component, in_vr, in_count, in_buf)) > 1:
                     fail("fmi2SetReal", status, t)
             if (status := do_step(component, double(t), double(h), 1)) > 1:  # 1: fmi2Boolean (int)
