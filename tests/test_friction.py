@@ -41,18 +41,19 @@ def closed_loop(plant, controller, duration, sensors=None, seed=1):
     measured = sensor.measure(y)
     n = int(round(duration / STEP))
     log = {"time": [0.0], "angles": [measured[[0, 1]]], "pressures": [measured[[4, 5]]],
-           "true": [y[[0, 1]]], "reference": [list(core.outputs.joint_references)], "estimates": []}
+           "true": [y[[0, 1]]], "reference": [list(core.outputs.joint_references)], "estimates": [], "warnings": []}
     t = 0.0
     for _ in range(n):
         out = core.step(measured[[0, 1]], measured[[4, 5]])
         log["estimates"].append(core.friction_estimates)
+        log["warnings"] += core.pop_warnings()
         y = arm.step(t, STEP, list(out.duties))
         t += STEP
         measured = sensor.measure(y)
         for key, value in (("time", t), ("angles", measured[[0, 1]]), ("pressures", measured[[4, 5]]),
                            ("true", y[[0, 1]]), ("reference", list(out.joint_references))):
             log[key].append(value)
-    return {key: np.array(value) for key, value in log.items()}
+    return {key: value if key == "warnings" else np.array(value) for key, value in log.items()}
 
 
 def test_savgol_weights_are_exact_for_cubics_and_match_scipy():
@@ -149,6 +150,13 @@ def test_controller_warns_once_when_it_asks_for_more_than_the_supply():
     assert len(warnings) == 1 and "PAM 2" in warnings[0] and "above the supply of 5.2 bar g" in warnings[0]
     core.step((2.1467549799530254, 0.0), (1.9e5, 4.4e5))
     assert core.pop_warnings() == []
+
+
+def test_controller_warns_once_when_the_supply_gives_less_than_it_assumes():
+    # a 5 bar g supply under a controller told 6: PAM 1's feed-forward peaks at about 5.2 bar g near t = 2 s
+    low = closed_loop({"supply_pressure": 5e5}, {}, 3.0)["warnings"]
+    assert len(low) == 1 and "PAM 1 stalls at" in low[0] and "less than the 6 bar g" in low[0]
+    assert closed_loop({}, {}, 3.0)["warnings"] == []  # the same run on the 6 bar supply
 
 
 @pytest.mark.parametrize("scenario", ["pdff-spring-gear-identified", "pdff-spring-gear-adaptive"])
