@@ -261,7 +261,7 @@ def main(argv=None) -> int:
         print("ecos = skipped: ecospy is not importable in this environment")
         hosts.remove("ecos")
     roots = [ROOT] + [r.resolve() for r in args.root]
-    labels = {root: ("this" if root == ROOT else root.name) for root in roots}
+    labels = {root: ("this" if root == ROOT else root.name.replace("-", "_")) for root in roots}
     samples = {(root, host): [] for root in roots for host in hosts}
     with tempfile.TemporaryDirectory() as tmp:
         prepared = {root: prepare(root, Path(tmp) / f"checkout{i}") for i, root in enumerate(roots)}
