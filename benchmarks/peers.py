@@ -8,7 +8,8 @@ Hosts, each run in its own process on the same FMUs and the same exported SSP ar
 - ``ours-jacobi``: the same in Jacobi mode, the reference of the Jacobi hosts below;
 - ``fmpy-loop``: a hand-written fmpy loop (setReal / doStep / getReal, controller then plant);
 - ``libcosim``: OSP libcosim (libcosimpy) from the SSP archive (its fixed-step algorithm is Jacobi);
-- ``ecos``: Ecos (ecospy) from the SSP archive, if ``ecospy`` is importable;
+- ``ecos``: Ecos (ecospy): skipped with a line saying why (ecospy not importable here, and
+  the Ecos runner is on branch ``ecos``, not yet in this checkout);
 - ``simulate-ssp``: ``fmpy.ssp.simulate_ssp`` on the SSP archive (its loop time includes its set-up);
 - ``floor``: the no-FMI floor, the same closed loop over the pure cores
   (`fmus.pd_ff_pwm.cascade.PdFfPwmController` and `fmus.pam_plant.spring_gear_arm.SpringGearArm`),
@@ -174,11 +175,6 @@ def worker_libcosim(system, ssp):
     return wall, cpu, final
 
 
-def worker_ecos(system, ssp):
-    import ecospy  # noqa: F401  (the driver runs this host only when it imports)
-    raise NotImplementedError("ecospy host: not wired on this branch")
-
-
 def worker_simulate_ssp(system, ssp):
     from fmpy.ssp.simulation import simulate_ssp
 
@@ -204,8 +200,6 @@ def run_worker(args) -> None:
         result = worker_fmpy_loop(system, fmu_dir)
     elif args.worker == "libcosim":
         result = worker_libcosim(system, ssp)
-    elif args.worker == "ecos":
-        result = worker_ecos(system, ssp)
     else:
         result = worker_simulate_ssp(system, ssp)
     wall, cpu, final = result
@@ -257,8 +251,10 @@ def main(argv=None) -> int:
         run_worker(args)
         return 0
     hosts = list(args.hosts)
-    if "ecos" in hosts and subprocess.run([sys.executable, "-c", "import ecospy"], capture_output=True).returncode:
-        print("ecos = skipped: ecospy is not importable in this environment")
+    if "ecos" in hosts:  # the Ecos runner lives on branch `ecos`; until it is merged there is no host to call
+        imports = not subprocess.run([sys.executable, "-c", "import ecospy"], capture_output=True).returncode
+        print("ecos = skipped: " + ("ecospy imports, but this checkout has no Ecos runner to time yet" if imports
+                                    else "ecospy is not importable in this environment"))
         hosts.remove("ecos")
     roots = [ROOT] + [r.resolve() for r in args.root]
     labels = {root: ("this" if root == ROOT else root.name.replace("-", "_")) for root in roots}
