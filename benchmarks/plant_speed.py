@@ -25,6 +25,11 @@ open-loop-antagonistic`` / ``pdff-spring-gear``, built FMUs in build/fmus, its s
 warm core alone each condition takes. Real-time factors depend on the machine and its load
 (the first lines name the machine); the ratios much less.
 
+The flagship ``pdff-spring-gear`` closes the list as ratios to its no-FMI floor (the same
+closed loop over the pure controller and plant cores, `benchmarks/peers.py`): the floor's
+real-time factor, the co-simulation's through FMI and our master, and FMI's cost over the
+floor (loop CPU time, median of 3 runs each in its own process, interleaved).
+
 Run: ``PYTHONPATH=. python benchmarks/plant_speed.py``; prints ``name = value`` lines.
 """
 from __future__ import annotations
@@ -157,6 +162,30 @@ def main() -> None:
             print(f"{plant}_cold_compile_over_warm = {compiling['cold'] / cached['warm']:.1f}")
             print(f"{plant}_cold_cached_over_warm = {cached['cold'] / cached['warm']:.1f}")
             print(f"{plant}_flagship_over_warm = {SCENARIO_SECONDS / flagship / cached['warm']:.2f}")
+    flagship_against_floor()
+
+
+def flagship_against_floor(repeats: int = 3) -> None:
+    """The flagship through FMI against its no-FMI floor (`benchmarks/peers.py` workers)."""
+    import statistics
+
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import peers
+
+    with tempfile.TemporaryDirectory() as folder:
+        fmu_dir, ssp = peers.prepare(REPO, Path(folder))
+        runs = {"floor": [], "ours": []}
+        for _ in range(repeats):
+            for host in runs:
+                runs[host].append(peers.measure(REPO, host, fmu_dir, ssp))
+    cpu = {host: statistics.median(r["loop_cpu_s"] for r in results) for host, results in runs.items()}
+    wall = {host: statistics.median(r["loop_wall_s"] for r in results) for host, results in runs.items()}
+    print(f"pdff_spring_gear_floor_rtf = {SCENARIO_SECONDS / wall['floor']:.1f}")
+    print(f"pdff_spring_gear_fmi_rtf = {SCENARIO_SECONDS / wall['ours']:.1f}")
+    print(f"pdff_spring_gear_floor_cpu_us_per_step = {cpu['floor'] / 4000 * 1e6:.1f}")
+    print(f"pdff_spring_gear_fmi_cpu_us_per_step = {cpu['ours'] / 4000 * 1e6:.1f}")
+    print(f"pdff_spring_gear_fmi_over_floor_cpu_ratio = {cpu['ours'] / cpu['floor']:.2f}")
+    print(f"pdff_spring_gear_fmi_over_floor_wall_ratio = {wall['ours'] / wall['floor']:.2f}")
 
 
 if __name__ == "__main__":

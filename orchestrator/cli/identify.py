@@ -4,6 +4,8 @@ Writes into --out: the run's ``results.csv`` / ``summary.json`` / plot, the raw 
 ``identification_raw.csv`` (time, valve voltage, joint angle in deg), ``identification.json``
 and ``identification_validation.png``; with ``--emit strpp`` also ``strpp_initial.toml``
 (the best ARX as STR-PP initial parameters, for `pamcosim run --params`).
+``--plant spring-gear`` identifies the muscle friction of a PD + FF scenario instead
+(`orchestrator.cli.identify_friction`).
 """
 from __future__ import annotations
 
@@ -20,7 +22,8 @@ STRPP_TOML = "strpp_initial.toml"
 
 
 #: the one line `pamcosim --help` shows for this verb
-HELP = "PRBS identification experiment; fit ARX, GA and neural models; compare them on validation data"
+HELP = ("PRBS identification experiment; fit ARX, GA and neural models; compare them on validation data "
+        "(spring-gear: friction from sensor data)")
 
 
 def add_parser(sub):
@@ -28,23 +31,27 @@ def add_parser(sub):
     from orchestrator.identification.experiment import PLANTS
 
     p = sub.add_parser("identify", help=HELP)
-    p.add_argument("--plant", choices=sorted(PLANTS), help="plant FMU to excite")
+    p.add_argument("--plant", choices=sorted(PLANTS) + ["spring-gear"],
+                   help="plant FMU to excite; spring-gear: friction of the PD+FF scenario --scenario")
     p.add_argument("--joint", type=int, help="joint (link) to excite and identify")
     p.add_argument("--data", type=Path, default=None, metavar="CSV",
                    help=f"fit a saved raw record ({RAW_CSV}) instead of running the experiment")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/identify-PLANT-jointN)")
     p.add_argument("--methods", nargs="+", choices=METHODS, default=list(DEFAULT_METHODS), metavar="METHOD",
                    help=f"methods to fit (default: {' '.join(DEFAULT_METHODS)}; also: mga_lm)")
-    p.add_argument("--emit", choices=["strpp"], default=None,
-                   help=f"write the best ARX model as STR-PP initial parameters ({STRPP_TOML})")
+    p.add_argument("--emit", choices=["strpp", "pdff"], default=None,
+                   help=f"strpp: write the best ARX model as STR-PP initial parameters ({STRPP_TOML}); "
+                        "pdff (spring-gear): the friction model for the scenario's controllers (pdff_friction.toml)")
     p.add_argument("--scenario", default=None, metavar="NAME|FILE",
-                   help="with --emit: the scenario the parameters are for; its instances that measure the "
+                   help="the scenario the result is for. With --emit strpp: its instances that measure the "
                         "identified joint get a table each (default: strpp-antagonistic for --plant "
-                        "antagonistic, strpp-linkN for --plant link --joint N)")
+                        "antagonistic, strpp-linkN for --plant link --joint N); with --plant spring-gear: the "
+                        "PD+FF scenario to identify friction for (default: pdff-spring-gear-identified)")
     p.add_argument("--strpp-instance", action="append", default=None, metavar="NAME",
-                   help="with --emit: name the TOML table(s) yourself instead (repeatable)")
-    p.add_argument("--duration", type=float, default=40.0,
-                   help="experiment length [s]; first half trains, second half validates")
+                   help="with --emit strpp: name the TOML table(s) yourself instead (repeatable)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="experiment length [s] (default 40; spring-gear: the scenario's); PRBS: first half "
+                        "trains, second half validates; spring-gear: 1 s settling, then 70 %% trains")
     p.add_argument("--seed", type=int, default=0, help="seed of the GA and of the network weights")
     p.add_argument("--hidden-units", type=int, default=5, help="hidden neurons of the neural models")
     p.add_argument("--ga-generations", type=int, default=100, help="generations of the modified GA")
@@ -160,8 +167,11 @@ def format_table(result) -> str:
 def run(args) -> int:
     from orchestrator.identification.compare import IdentificationSettings, identify
     from orchestrator.identification.genetic import GaSettings
-    from orchestrator.identification.report import write_report
+    from orchestrator.identification.report import seed002_verdict, write_report
 
+    if args.plant == "spring-gear":
+        from orchestrator.cli.identify_friction import run as run_friction
+        return run_friction(args)
     check_options(args)
     target = emit_target(args) if args.emit else (None, [])  # checked before anything runs
     if args.data is not None:
@@ -186,6 +196,9 @@ def run(args) -> int:
           f"validation {validation.n_samples} samples ({half:g}-{args.duration:g} s), "
           f"Ts = {training.sample_time:g} s")
     print(format_table(result))
+    verdict = seed002_verdict(result)
+    if verdict:
+        print(verdict)
     if args.emit == "strpp":
         files.append(emit_strpp(result, out_dir, *target))
     for path in files:
@@ -194,6 +207,10 @@ def run(args) -> int:
 
 
 def check_options(args) -> None:
+    if args.emit == "pdff" or args.scenario:
+        raise CliError("--emit pdff and --scenario go with --plant spring-gear")
+    if args.duration is None:
+        args.duration = 40.0
     if not args.duration > 0:
         raise CliError(f"--duration must be > 0 s, got {args.duration}")
     for option, value in (("--hidden-units", args.hidden_units), ("--ga-generations", args.ga_generations),
