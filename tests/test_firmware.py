@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tomllib
 import zlib
 from pathlib import Path
 
@@ -17,8 +18,19 @@ import pytest
 
 from orchestrator.hil.protocol import FrameDecoder, Hello, ProtocolError, decode_message
 from orchestrator.hil.rig import RigEmulator
+from orchestrator.cosim.system import scenario_path
 from orchestrator.hil.plant_adapters import SpringGearArmAdapter
-from tests.test_hil_flagship import plant_settings, run_cli
+
+
+def plant_settings() -> list[str]:
+    """The flagship scenario's plant parameters as `--set NAME=VALUE` settings (a rig has its own)."""
+    data = tomllib.loads(scenario_path("pdff-spring-gear").read_text())
+    return [f"{k}={v!r}" for k, v in data["components"]["plant"]["parameters"].items()]
+
+
+def run_cli(*argv, env):
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *argv], env=env, capture_output=True,
+                          text=True, timeout=120)
 
 REPO = Path(__file__).resolve().parents[1]
 FIRMWARE = REPO / "firmware"
