@@ -7,7 +7,8 @@ recording the digests before the change and comparing after it::
     ... change the code, rebuild the FMUs (.venv/bin/pamcosim build) ...
     .venv/bin/python scripts/scenario_digests.py --compare /tmp/before.txt
 
-The digests are one machine's: a chaotic scenario (plain RLS at a low forgetting factor)
+`--rows` hashes the data rows only (the header line left out), for a change that corrects a
+column's declared unit and nothing else. The digests are one machine's: a chaotic scenario (plain RLS at a low forgetting factor)
 gives other bits under another CPU's BLAS kernel, so compare only on the machine that
 recorded them. Exit status 1 when any digest differs.
 """
@@ -31,13 +32,17 @@ def scenario_names() -> list[str]:
     return [line.split()[0] for line in listing.splitlines() if line.strip()]
 
 
-def results_digest(scenario: str, out_dir: Path) -> str:
-    """SHA-256 of results.csv of one run of *scenario* (plots off)."""
+def results_digest(scenario: str, out_dir: Path, rows_only: bool = False) -> str:
+    """SHA-256 of results.csv of one run of *scenario* (plots off); of its data rows only
+    (the header line left out) when *rows_only*."""
     run = subprocess.run(PAMCOSIM + ["run", scenario, "--out", str(out_dir), "--no-plots"],
                          cwd=ROOT, capture_output=True, text=True)
     if run.returncode != 0:
         return f"run-failed-exit-{run.returncode}"
-    return hashlib.sha256((out_dir / "results.csv").read_bytes()).hexdigest()
+    data = (out_dir / "results.csv").read_bytes()
+    if rows_only:
+        data = data.split(b"\n", 1)[1]
+    return hashlib.sha256(data).hexdigest()
 
 
 def main() -> int:
@@ -45,13 +50,14 @@ def main() -> int:
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--record", type=Path, help="write 'scenario digest' lines to FILE")
     group.add_argument("--compare", type=Path, help="compare against a recorded FILE")
+    parser.add_argument("--rows", action="store_true", help="hash the data rows only, not the header line")
     parser.add_argument("scenarios", nargs="*", help="default: every shipped scenario")
     args = parser.parse_args()
     names = args.scenarios or scenario_names()
     digests = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
-            digests[name] = results_digest(name, Path(tmp) / name)
+            digests[name] = results_digest(name, Path(tmp) / name, args.rows)
             print(f"{name} {digests[name]}", flush=True)
     if args.record:
         args.record.write_text("".join(f"{n} {d}\n" for n, d in digests.items()))
