@@ -55,6 +55,9 @@ def test_model_description_declares_the_signals_in_si(controller_fmu):
     assert variables["sample_time"].unit == "s" and variables["sample_time"].start == "0.01"
     assert variables["forgetting_factor"].start == "0.99"
     assert (variables["rls_form"].type, variables["prefilter"].type) == ("String", "Boolean")
+    for flag in ("design_held", "prefilter_active"):  # flags are Booleans, not 0/1 Reals
+        assert (variables[flag].type, variables[flag].causality, variables[flag].variability) == \
+            ("Boolean", "output", "discrete")
 
 
 def test_fmu_cosimulation_equals_the_pure_core_loop(fmu_dir, tmp_path):
@@ -122,6 +125,8 @@ def test_fmu_state_replay_is_bit_identical(controller_fmu):
     third = run_steps(slave, 1.0, 100, 0.01, lambda k: excitation(k + 100))
     slave.terminate()
     assert np.array_equal(first, second) and np.array_equal(first, third)
+    # the replayed window switches the Boolean prefilter_active both ways, so the state carries a changing flag
+    assert set(first[:, DIAGNOSTICS.index("prefilter_active") + 1]) == {0.0, 1.0}
 
 
 def test_two_fmu_instances_are_independent(controller_fmu):

@@ -43,13 +43,11 @@ class StrPpController(PamFmuBase):
             ("q2", "V/deg", "Controller parameter q2' in force"),
             ("beta", "V/deg", "Reference gain beta in force"),
             ("gamma", "1", "Controller parameter gamma in force"),
-            ("design_held", "1", "1 while the pole-placement design is ill-conditioned and the last good one is "
-             "used (a Real flag: the master connects Real signals only)"),
-            ("prefilter_active", "1", "1 while the reference goes through the prefilter (a Real flag)"),
         ):
-            self.add_real(name, "output", unit, description, variability="discrete",
-                          minimum=0.0 if name in ("design_held", "prefilter_active") else None,
-                          maximum=1.0 if name in ("design_held", "prefilter_active") else None)
+            self.add_real(name, "output", unit, description, variability="discrete")
+        self.add_boolean("design_held", "output", "True while the pole-placement design is ill-conditioned and "
+                         "the last good one is used")
+        self.add_boolean("prefilter_active", "output", "True while the reference goes through the prefilter")
         self.add_real("prediction_error", "output", "rad", "A-priori RLS prediction error of the angle",
                       variability="discrete")
         self.core = None
@@ -110,8 +108,8 @@ class StrPpController(PamFmuBase):
         self.a1_estimate, self.a2_estimate, self.b1_estimate, self.b2_estimate = out.a1, out.a2, out.b1, out.b2
         self.q0, self.q2, self.beta, self.gamma = out.q0, out.q2, out.beta, out.gamma
         self.prediction_error = math.radians(out.prediction_error)
-        self.design_held = float(out.design_held)
-        self.prefilter_active = float(out.prefilter_active)
+        self.design_held = bool(out.design_held)
+        self.prefilter_active = bool(out.prefilter_active)
 
     def core_state(self):
         return {"controller": self.core.get_state().tolist(), "next_sample": self._next_sample}
