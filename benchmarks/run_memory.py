@@ -1,9 +1,10 @@
 """Memory of a long run: peak RSS of `pamcosim run SCENARIO --no-plots` at two stop times
 (default 1e3 s and 1e4 s), sampled from /proc while it runs, both measured in one run.
 
-The master keeps no time grid (memory flat in the stop time); what still grows is the
-recorder's in-memory copy of results.csv, kept for the metrics: (1 + signals) x 8 bytes
-per macro step, printed as `in_memory_record_MiB_per_1000s` beside the measured growth.
+The master keeps no time grid and the recorder keeps its SI copy of the columns on disk
+(unnamed files in the run folder, read back as memory maps), so the growth should be about 0;
+`recorded_columns_MiB_per_1000s` is what that copy would add per 1000 s if it were kept in
+memory ((1 + signals) x 8 bytes per macro step), printed beside the measured growth.
 
 Run: .venv/bin/python benchmarks/run_memory.py [--scenario open-loop-antagonistic] [--stop-times 1e3 1e4]
 """
@@ -57,7 +58,7 @@ def main() -> None:
     print(f"rss_peak_MiB_stop_{short:g}s = {peak_short:.1f}")
     print(f"rss_peak_MiB_stop_{long:g}s = {peak_long:.1f}")
     print(f"rss_growth_MiB_per_1000s = {(peak_long - peak_short) / ((long - short) / 1000.0):.2f}")
-    print(f"in_memory_record_MiB_per_1000s = {rows_per_1000s * columns * 8 / 2**20:.2f}")
+    print(f"recorded_columns_MiB_per_1000s = {rows_per_1000s * columns * 8 / 2**20:.2f}")
     print(f"status_of_long_run = {summary['status']}")
 
 

@@ -88,6 +88,24 @@ def test_initial_angle_with_a_unit_runs_and_a_bare_number_out_of_the_joint_limit
     assert float(first[header.index("plant.joint1_angle [deg]")]) == pytest.approx(123.0, abs=1e-9)
 
 
+@pytest.mark.parametrize("instance", ["plant", "controller"])
+def test_a_supply_pressure_meant_in_bar_is_refused_and_with_its_unit_runs(env_fmus, tmp_path, run_cli, instance):
+    """Both FMUs declare a PAM supply of 0.1 to 10 bar g: a bare 6 is 6 Pa, refused before the run."""
+    code, _, err = run_cli("run", "pdff-spring-gear", "--set", f"{instance}.supply_pressure=6",
+                           "--out", str(tmp_path / "pa"))
+    one_line_error(code, err, 2, f"{instance}.supply_pressure = 6e-05 bar is outside its declared range "
+                                 "[0.1 bar, 10 bar]")
+    assert not (tmp_path / "pa").exists()
+    code, _, err = run_cli("run", "pdff-spring-gear", "--set", f'{instance}.supply_pressure="12 bar"',
+                           "--out", str(tmp_path / "high"))
+    one_line_error(code, err, 2, f"{instance}.supply_pressure = 12 bar is outside its declared range")
+    code, _, err = run_cli("run", "pdff-spring-gear", "--set", f'{instance}.supply_pressure="6 bar"',
+                           "--stop-time", "0.1", "--no-plots", "--out", str(tmp_path / "bar"))
+    assert code == 0, err
+    summary = json.loads((tmp_path / "bar" / "summary.json").read_text())
+    assert summary["parameters"][instance]["supply_pressure"] == pytest.approx(6e5, rel=1e-15)
+
+
 @pytest.mark.parametrize("value, fragment", [
     ('"6 psi"', "unit 'psi' does not apply (units of this parameter: Pa, bar)"),
     ('"six bar"', "is not a number or a number with a unit"),

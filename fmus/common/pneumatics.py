@@ -15,6 +15,13 @@ from numba.extending import register_jitable
 
 #: standard atmosphere [Pa] (models.md header)
 ATMOSPHERIC_PRESSURE = 101325.0
+#: admissible gauge supply pressure of a PAM rig [Pa]: 0.1 to 10 bar g. 10 bar g is the top
+#: of a standard compressed-air network and its regulators (the muscles' own ratings, 8 bar
+#: for the MAS-10 class and 6 bar for the DMSP-5 class, are not enforced: studies sample
+#: above 6 bar); below 0.1 bar g a supply inflates no muscle usefully, and a value meant in
+#: bar but given as a bare number (read as Pa) lands there and is refused.
+SUPPLY_PRESSURE_MIN = 0.1e5
+SUPPLY_PRESSURE_MAX = 10.0e5
 #: specific gas constant of air [J/(kg K)]
 GAS_CONSTANT = 287.05
 #: gas temperature, equal to the ISO 6358 reference temperature [K]

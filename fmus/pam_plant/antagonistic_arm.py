@@ -33,7 +33,8 @@ from fmus.common import planar_two_link
 from fmus.common.jit_cache import load_kernel
 from fmus.common.pam import mas_volume
 from fmus.common.parameters import Parameter, resolve_parameters
-from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE, orifice_mass_flow
+from fmus.common.pneumatics import (ATMOSPHERIC_PRESSURE, SUPPLY_PRESSURE_MAX, SUPPLY_PRESSURE_MIN,
+                                    orifice_mass_flow)
 from fmus.pam_plant.kernel_plant import KernelPlant
 
 _kernel = load_kernel("fmus.pam_plant.antagonistic_arm_kernel")
@@ -42,7 +43,8 @@ _INF = math.inf
 
 #: models.md B.3, column P-nom ("nominal"); `PARAMETER_SETS` holds the P-cal changes
 PARAMETERS = (
-    Parameter("supply_pressure", "Pa", "p_s, gauge supply pressure (seed 000 Sec. III)", 5.0e5, 0.0, _INF, True),
+    Parameter("supply_pressure", "Pa", "p_s, gauge supply pressure (seed 000 Sec. III)", 5.0e5,
+              SUPPLY_PRESSURE_MIN, SUPPLY_PRESSURE_MAX),
     Parameter("atmospheric_pressure", "Pa", "p_atm, absolute ambient pressure", ATMOSPHERIC_PRESSURE, 0.0, _INF, True),
     Parameter("valve_max_conductance", "m3/(s.Pa)", "Cmax, full-stroke sonic conductance of one edge (MPYE-5-1/8HF class)", 2.75e-8, 0.0, _INF, True),
     Parameter("critical_pressure_ratio", "1", "b, ISO 6358 critical pressure ratio", 0.30, 0.0, 1.0, True, True),

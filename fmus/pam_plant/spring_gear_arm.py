@@ -38,7 +38,7 @@ from fmus.common import spring_gear_kinematics as sgk
 from fmus.common.jit_cache import load_kernel
 from fmus.common.pam import TABLE3_COEFFICIENTS, dmsp_volume
 from fmus.common.parameters import Parameter, resolve_parameters
-from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE
+from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE, SUPPLY_PRESSURE_MAX, SUPPLY_PRESSURE_MIN
 from fmus.pam_plant.kernel_plant import KernelPlant
 
 _kernel = load_kernel("fmus.pam_plant.spring_gear_arm_kernel")
@@ -48,7 +48,8 @@ _DEG = math.pi / 180.0
 
 #: models.md C.4, C.5 (Table C1): pneumatics, muscle law, friction, stops, PWM
 PLANT_PARAMETERS = (
-    Parameter("supply_pressure", "Pa", "gauge supply pressure (assumed 6 bar g)", 6.0e5, 0.0, _INF, True),
+    Parameter("supply_pressure", "Pa", "gauge supply pressure (assumed 6 bar g)", 6.0e5,
+              SUPPLY_PRESSURE_MIN, SUPPLY_PRESSURE_MAX),
     Parameter("atmospheric_pressure", "Pa", "absolute ambient pressure", ATMOSPHERIC_PRESSURE, 0.0, _INF, True),
     Parameter("inlet_conductance", "m3/(s.Pa)", "C_in, inlet valve plus flow regulator (calibrated to eq. 30)", 6.1e-11, 0.0, _INF, True),
     Parameter("exhaust_conductance", "m3/(s.Pa)", "C_out, exhaust valve plus flow regulator", 8.3e-11, 0.0, _INF, True),

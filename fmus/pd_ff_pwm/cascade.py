@@ -33,7 +33,7 @@ from typing import Mapping, Sequence
 
 from fmus.common import spring_gear_kinematics as sgk
 from fmus.common.parameters import Parameter, resolve_parameters
-from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE
+from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE, SUPPLY_PRESSURE_MAX, SUPPLY_PRESSURE_MIN
 from fmus.pd_ff_pwm.feedforward import MODEL_PARAMETERS, TORQUE_RATIOS, FeedforwardModel, FeedforwardTable
 from fmus.pd_ff_pwm.friction_adaptation import (ADAPTATION_SWITCH, ESTIMATE_NAMES, FRICTION_PARAMETERS,
                                                 MuscleFriction)
@@ -68,7 +68,7 @@ CONTROLLER_PARAMETERS = (
     Parameter("pam1_k_inner", "1/s", "inner-loop gain k_inner of PAM 1, eq. (28)", 30.0, 0.0),
     Parameter("pam2_k_inner", "1/s", "inner-loop gain k_inner of PAM 2, eq. (28)", 30.0, 0.0),
     Parameter("supply_pressure", "Pa", "gauge supply pressure: p_ref and P_ff stay within [0, supply]", 6e5,
-              0.0, _INF, True),
+              SUPPLY_PRESSURE_MIN, SUPPLY_PRESSURE_MAX),
     Parameter("atmospheric_pressure", "Pa", "absolute ambient pressure of eq. (30)", ATMOSPHERIC_PRESSURE,
               0.0, _INF, True),
     Parameter("tolerance_band", "Pa", "delta of eq. (32): valves closed while |p_ref - p| <= delta", 5e3, 0.0),

@@ -3,7 +3,9 @@
 Rows are gathered in a preallocated block (filled in place by the master) and written and
 flushed every `block_rows` rows and when the run ends, so a run that stops at time t (an error, Ctrl-C) keeps every
 sample up to t. Values are written in display units (deg, bar), named in the header as
-``name [unit]``; the in-memory copy keeps SI values for the metrics.
+``name [unit]``. For the metrics and plots each numeric column is also kept in SI units, on
+disk (`ColumnFile`: an unnamed file in the run folder, read back as a memory map), so the
+memory of a run does not grow with its stop time; a metric reads only the columns it uses.
 
 Columns of every FMI type: Reals as ``%.17g``, Integers and Enumerations as integers,
 Booleans as 1 and 0, Strings quoted (``"text"``, a ``"`` inside doubled, as CSV does).
@@ -12,6 +14,7 @@ Reals are kept in one float block, each other type in a block of its own
 """
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 from typing import Sequence
 
@@ -23,6 +26,37 @@ from orchestrator.signals import DTYPE, VECTORS, Signal
 def quoted(text: str) -> str:
     """A CSV field holding `text`: in double quotes, a double quote inside doubled."""
     return '"' + text.replace('"', '""') + '"'
+
+
+class ColumnFile:
+    """One recorded column, appended block by block to an unnamed temporary file in `folder`
+    (it has no name, so it is gone when it is closed or the process ends, even by SIGKILL)
+    and read back as a copy-on-write memory map: its pages are read from disk when used."""
+
+    def __init__(self, folder: Path, dtype):
+        self.dtype = np.dtype(dtype)
+        self.rows = 0
+        self._file = tempfile.TemporaryFile(dir=folder)
+        self._mapped: np.ndarray | None = None
+
+    def append(self, values: np.ndarray) -> None:
+        self._file.write(np.ascontiguousarray(values, dtype=self.dtype).tobytes())
+        self.rows += len(values)
+
+    def values(self) -> np.ndarray:
+        """The column so far, shape (rows,)."""
+        if self._mapped is not None:
+            return self._mapped
+        if not self.rows:
+            return np.empty(0, self.dtype)
+        self._file.flush()
+        return np.memmap(self._file, dtype=self.dtype, mode="c", shape=(self.rows,)).view(np.ndarray)
+
+    def close(self) -> None:
+        """Map the column (the map outlives the file) and close the file."""
+        if not self._file.closed:
+            self._mapped = self.values()
+            self._file.close()
 
 
 class Recorder:
@@ -37,13 +71,16 @@ class Recorder:
         self.block = np.empty((block_rows, len(reals) + 1))
         self.block_time = self.block[:, 0]
         self.row_values = [self.block[i, 1:] for i in range(block_rows)]
-        self._blocks: list[np.ndarray] = []
         #: the other types: vector -> block of rows, and its rows (filled in place by the master)
         self.typed_blocks = {v: np.empty((block_rows, n), dtype=DTYPE[v]) for v in VECTORS[1:]
                              if (n := sum(1 for s in self.signals if s.vector == v))}
         self.typed_rows = {v: list(block) for v, block in self.typed_blocks.items()}
-        self._typed_kept: dict[str, list] = {v: [] for v in self.typed_blocks}
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        #: [time, Real values...] and each Integer and Boolean column, on disk; Strings in memory
+        self._real_files = [ColumnFile(self.path.parent, np.float64) for _ in range(self.block.shape[1])]
+        self._typed_files = {v: [ColumnFile(self.path.parent, DTYPE[v]) for _ in range(block.shape[1])]
+                             for v, block in self.typed_blocks.items() if v != "String"}
+        self._strings_kept: list[np.ndarray] = []
         self._file = open(self.path, "w", newline="")
         header = ["time [s]"] + [f"{s.name} [{s.shown_unit}]" for s in self.signals]
         self._file.write(",".join(header) + "\n")
@@ -59,8 +96,9 @@ class Recorder:
     def write_block(self, rows: int) -> None:
         """Keep the first `rows` rows of the blocks (filled by the caller), write and flush them."""
         if rows:
-            kept = self.block[:rows].copy()
-            self._blocks.append(kept)
+            kept = self.block[:rows]
+            for column, values in zip(self._real_files, kept.T):
+                column.append(values)
             scaled = kept * self._factors
             if not self.typed_blocks:
                 self._file.write((self._row_format * rows) % tuple(scaled.ravel().tolist()))
@@ -68,7 +106,11 @@ class Recorder:
                 columns = [scaled]
                 for vector, block in self.typed_blocks.items():
                     typed = block[:rows].copy()
-                    self._typed_kept[vector].append(typed)
+                    if vector == "String":
+                        self._strings_kept.append(typed)
+                    else:
+                        for column, values in zip(self._typed_files[vector], typed.T):
+                            column.append(values)
                     if vector == "String":
                         typed = np.vectorize(quoted, otypes=[object])(typed) if typed.size else typed
                     columns.append(typed.astype(object))
@@ -77,29 +119,32 @@ class Recorder:
             self._file.flush()
 
     def close(self) -> None:
+        """Close results.csv; the recorded columns stay readable."""
         if not self._file.closed:
             self._file.close()
-
-    def data(self) -> np.ndarray:
-        """Time and the Real signals written so far (SI units), shape (rows, 1 + Real signals)."""
-        return np.vstack(self._blocks) if self._blocks else np.empty((0, self.block.shape[1]))
+            for column in self._real_files + [c for files in self._typed_files.values() for c in files]:
+                column.close()
 
     def time(self) -> np.ndarray:
         """The time of every row written so far [s]."""
-        return self.data()[:, 0]
+        return self._real_files[0].values()
 
     def columns(self) -> dict[str, np.ndarray]:
         """Signal name -> its values written so far: float64 (Real, SI units), int (Integer,
         Enumeration), bool (Boolean) or str objects (String)."""
-        reals = self.data()[:, 1:]
-        typed = {v: (np.vstack(kept) if kept else np.empty((0, self.typed_blocks[v].shape[1]),
-                                                            dtype=DTYPE[v]))
-                 for v, kept in self._typed_kept.items()}
-        seen = dict.fromkeys(VECTORS, 0)
+        reals = iter(self._real_files[1:])
+        typed = {v: iter(files) for v, files in self._typed_files.items()}
+        strings = None
+        if "String" in self.typed_blocks:
+            strings = (np.vstack(self._strings_kept) if self._strings_kept
+                       else np.empty((0, self.typed_blocks["String"].shape[1]), dtype=object))
+        string_index = 0
         columns = {}
         for signal in self.signals:
-            j = seen[signal.vector]
-            seen[signal.vector] += 1
-            values = reals[:, j] if signal.vector == "Real" else typed[signal.vector][:, j]
+            if signal.vector == "String":
+                values = strings[:, string_index]
+                string_index += 1
+            else:
+                values = next(reals if signal.vector == "Real" else typed[signal.vector]).values()
             columns[signal.name] = values.astype(bool) if signal.type == "Boolean" else values
         return columns
