@@ -72,8 +72,9 @@ ssp, stop_time = Path(sys.argv[2]), float(sys.argv[3])
 system = read_ssp(ssp)
 remove_extraction(system)  # only its structure is needed: the master reads the archive itself
 run = {"libcosim": run_libcosim, "ecospy": run_ecos}[sys.argv[1]]
-values = run(ssp, system, recorded_references(system), stop_time)
-sys.exit(0 if values.shape[0] == round(stop_time / single_step(system, sys.argv[1])) else 1)
+values = run(ssp, system, recorded_references(system), stop_time)  # reference -> one value per macro step
+steps = round(stop_time / single_step(system, sys.argv[1]))
+sys.exit(0 if values and all(len(column) == steps for column in values.values()) else 1)
 """
 
 
