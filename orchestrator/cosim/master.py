@@ -399,8 +399,7 @@ class Master:
         if pacer is not None:
             pacer.start()
         try:
-            for k in range(n_steps):
-                t = start_time + h * k
+            for k in range(n_steps):  # t = start_time + h k, set before the loop and at the end of each step
                 if stop_requested:
                     raise _Terminated if signal.SIGTERM in stop_requested else KeyboardInterrupt
                 if jacobi:
