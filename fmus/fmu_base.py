@@ -11,17 +11,20 @@ once, so each wrapper only declares its variables and forwards to its core:
   (``core_state``/``restore_core_state``), plus the FMU's own time, so a replay after
   ``setFMUstate`` is bit-identical;
 - no Python exception ever reaches pythonfmu's binary, because it turns every one into
-  ``fmi2Fatal`` (reserved by FMI 2.0 for the corruption of all instances). That binary
-  (0.7) returns only fmi2OK or fmi2Fatal from the get/set functions and only fmi2OK,
-  fmi2Discard or fmi2Fatal from ``doStep``: the status ``fmi2Error`` cannot be produced
-  from Python. A caller's error (an unknown value reference, a type mismatch, writing an
-  output or a fixed parameter after initialisation, a call out of order) is therefore
-  logged with status error, naming the reference, leaves every value unchanged (a get
-  returns NaN, 0, false or "") and puts the instance in the error state FMI 2.0
-  prescribes after fmi2Error: every later ``doStep`` is refused with ``fmi2Discard`` and a
-  log line saying why, until the host resets it or restores an FMU state saved before;
-- an instance whose initialisation failed logs the error there (the binary ignores the
-  return value of ``exit_initialization_mode``) and refuses every later ``doStep``;
+  ``fmi2Fatal`` (reserved by FMI 2.0 for the corruption of all instances), and pythonfmu
+  (0.7) cannot return ``fmi2Error`` at all. A caller's error (an unknown value reference,
+  a type mismatch, writing an output or a fixed parameter after initialisation, a call
+  out of order) is logged with status error, naming the reference, leaves every value
+  unchanged (a get returns NaN, 0, false or "") and makes the call return ``fmi2Error``
+  through the FMU's own binary (`fmus.fmu_binary`; under pythonfmu's binary alone the
+  call says fmi2OK). The instance is then in the error state FMI 2.0 prescribes: every
+  later ``doStep`` is refused with ``fmi2Error`` and a log line saying why, until the host
+  resets it or restores an FMU state saved before;
+- an instance whose initialisation failed logs the error there and
+  ``exitInitializationMode`` returns ``fmi2Error``; every later ``doStep`` is refused;
+- Real values served by the FMU's binary from a store in C memory (`fmus.fmu_binary`):
+  the host's fmi2GetReal and fmi2SetReal of inputs cost no Python call; ``do_step`` reads
+  the inputs from the store and writes the outputs back;
 - no heap corruption at process exit from pythonfmu's binary (`fmus.pythonfmu_exit`);
 - the contract checks of the Reference FMUs: a step that does not start where the last
   one ended, a step before initialisation or after ``terminate`` is refused as an illegal
@@ -36,7 +39,7 @@ from operator import attrgetter
 from typing import Any, Callable, Dict, Optional
 from xml.etree.ElementTree import Element, SubElement
 
-from fmus import pythonfmu_exit
+from fmus import fmu_binary, pythonfmu_exit
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
@@ -140,7 +143,10 @@ class PamFmuBase(Fmi2Slave):
         self.explicit_parameters: set = set()
         self._warned_long_step = False
         # run pythonfmu's exit-time reset while its object is alive (fmus.pythonfmu_exit)
-        pythonfmu_exit.register(pythonfmu_exit.library_of(self.resources, type(self).__name__))
+        pythonfmu_exit.register(fmu_binary.backend_path(self.resources, type(self).__name__))
+        #: the FMU's own binary when this instance runs under it, and the Real store it serves
+        self._binary = fmu_binary.open_binary(self.resources, type(self).__name__)
+        self._store: Optional[fmu_binary.RealStore] = None
 
     # ------------------------------------------------------------------ registration
     def add_real(self, name: str, causality: str, unit: str, description: str, *,
@@ -223,10 +229,19 @@ class PamFmuBase(Fmi2Slave):
 
     # ------------------------------------------------------------------ get and set
     def _refuse_call(self, message: str) -> None:
-        """Log a caller's error and enter the error state (see the module docstring)."""
-        self.log(message, Fmi2Status.error)
+        """Log a caller's error, make the call return fmi2Error and enter the error state
+        (see the module docstring)."""
+        self._call_failed(message)
         if self._call_error is None:
             self._call_error = message
+
+    def _call_failed(self, message: str) -> bool:
+        """Log `message` with status error and make the call in progress return fmi2Error
+        (where the FMU's binary can say it). Returns False."""
+        self.log(message, Fmi2Status.error)
+        if self._binary is not None:
+            self._binary.flag_error()
+        return False
 
     def _reference_problem(self, kind, vr) -> str:
         var = self.vars.get(vr)
@@ -405,6 +420,33 @@ class PamFmuBase(Fmi2Slave):
     def enter_initialization_mode(self):
         if self._initialized:
             self._refuse_call("Illegal call sequence: enterInitializationMode after exitInitializationMode")
+            return
+        if self._binary is not None and self._store is None:
+            self._attach_store()
+
+    def _attach_store(self) -> None:
+        """Hand the FMU's binary the Real store (every variable is registered by now): Real
+        inputs with plain attributes, then outputs and locals that a step changes, then the
+        rest. `do_step` reads the inputs from it and writes the changing values into it."""
+        inputs, dynamic, static = [], [], []
+        for vr, var in self._by_type[Real].items():
+            if var.causality == Fmi2Causality.input:
+                if vr in self._plain_set and vr in self._plain_get:
+                    inputs.append(vr)
+            elif var.variability in (Fmi2Variability.continuous, Fmi2Variability.discrete):
+                dynamic.append(vr)
+            else:
+                static.append(vr)
+        store = self._binary.attach_store(len(self.vars), inputs, dynamic, static)
+        if store is None:
+            return
+        self._store = store
+        self._store_inputs = tuple(self._by_type[Real][vr].local_name for vr in inputs)
+        readers = [self._by_type[Real][vr] for vr in dynamic]
+        if all(var.value_reference in self._plain_get for var in readers) and len(readers) > 1:
+            self._store_dynamic = attrgetter(*(var.local_name for var in readers))
+        else:
+            self._store_dynamic = lambda _, getters=tuple(var.getter for var in readers): [g() for g in getters]
 
     def exit_initialization_mode(self):
         if self._initialized or self._failure is not None:
@@ -414,7 +456,7 @@ class PamFmuBase(Fmi2Slave):
             self.initialize()
         except Exception as error:  # refuse the instance, never crash the host
             self._failure = f"initialisation refused: {error}"
-            self.log(self._failure, Fmi2Status.error)
+            self._call_failed(self._failure)
             return
         self._time = self._start_time
         self._initialized = True
@@ -424,6 +466,16 @@ class PamFmuBase(Fmi2Slave):
         self._terminated = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        store = self._store
+        if store is None:
+            return self._do_step(current_time, step_size)
+        self.__dict__.update(zip(self._store_inputs, store.inputs()))
+        try:
+            return self._do_step(current_time, step_size)
+        finally:
+            store.write_dynamic(self._store_dynamic(self))
+
+    def _do_step(self, current_time: float, step_size: float) -> bool:
         time = self._time
         # the contract checks in one condition (NaN fails every comparison); `_refused_step`
         # names what failed
@@ -442,21 +494,23 @@ class PamFmuBase(Fmi2Slave):
         return True
 
     def _refused_step(self, current_time: float, step_size: float) -> bool:
-        """Log why `do_step` refuses this step (the first contract check that fails); False."""
+        """Log why `do_step` refuses this step (the first contract check that fails): a
+        caller's error, so fmi2Error. Returns False."""
+        refuse = self._call_failed
         if self._failure is not None:
-            return self.error(f"doStep refused: {self._failure}")
+            return refuse(f"doStep refused: {self._failure}")
         if self._call_error is not None:
-            return self.error(f"doStep refused: the instance is in the error state after: {self._call_error}")
+            return refuse(f"doStep refused: the instance is in the error state after: {self._call_error}")
         if not self._initialized:
-            return self.error("Illegal call sequence: doStep before exitInitializationMode")
+            return refuse("Illegal call sequence: doStep before exitInitializationMode")
         if self._terminated:
-            return self.error("Illegal call sequence: doStep after terminate")
+            return refuse("Illegal call sequence: doStep after terminate")
         if not (step_size > 0.0 and math.isfinite(step_size)):
-            return self.error(f"doStep refused: communication step {step_size!r} s is not positive and finite")
+            return refuse(f"doStep refused: communication step {step_size!r} s is not positive and finite")
         if not math.isfinite(current_time):
-            return self.error(f"doStep refused: communication point {current_time!r} s is not finite")
-        return self.error(f"doStep refused: step starts at t = {current_time!r} s but the FMU is at "
-                          f"t = {self._time!r} s")
+            return refuse(f"doStep refused: communication point {current_time!r} s is not finite")
+        return refuse(f"doStep refused: step starts at t = {current_time!r} s but the FMU is at "
+                      f"t = {self._time!r} s")
 
     def initialize(self) -> None:
         """Validate parameters and build the core (override)."""

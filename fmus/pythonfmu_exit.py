@@ -29,22 +29,13 @@ from __future__ import annotations
 
 import ctypes
 import os
-import sys
 from pathlib import Path
 from typing import Optional
 
-__all__ = ["library_of", "register"]
+__all__ = ["register"]
 
 #: library copies (real paths) whose reset is already on the exit list
 _registered: set = set()
-
-
-def library_of(resources: Optional[str], model_identifier: str) -> Optional[Path]:
-    """The FMU binary of this platform next to `resources` (the FMU's resources folder)."""
-    if not resources or not sys.platform.startswith("linux"):
-        return None
-    path = Path(resources).parent / "binaries" / "linux64" / f"{model_identifier}.so"
-    return path if path.is_file() else None
 
 
 def register(library: Optional[Path]) -> bool:

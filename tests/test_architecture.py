@@ -24,7 +24,7 @@ LAYERS = (
 
 #: the only orchestrator modules that import fmus, and what they may import from it
 FMUS_IMPORTERS = {
-    "orchestrator.interop.fmu_build": ("fmus.catalog", "fmus.host_requirements"),  # building the FMUs
+    "orchestrator.interop.fmu_build": ("fmus.catalog", "fmus.fmu_binary", "fmus.host_requirements"),  # building
     "orchestrator.hil.plant_adapters": ("fmus.pam_plant",),         # the rig emulator serves plant cores
     "orchestrator.identification.friction": ("fmus.common.spring_gear_kinematics",   # the friction fit
                                              "fmus.pd_ff_pwm.feedforward",            # regresses on the

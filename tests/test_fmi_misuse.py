@@ -1,10 +1,10 @@
 """The misuse matrix: every FMU, every way a host can get the FMI 2.0 calls wrong.
 
-pythonfmu 0.7's binary returns only fmi2OK or fmi2Fatal from get/set (a Python exception
-is Fatal; nothing else reaches the status), and fmi2OK/fmi2Discard from doStep. So the
-contract every case must keep (fmus/fmu_base.py): never Fatal, a log line with status
-error that names what was wrong, values unchanged, and after a caller's error the
-instance is in FMI's error state: the next doStep is fmi2Discard with a log line.
+The contract every case must keep (fmus/fmu_base.py, fmus/binary/pamcosim_fmi2.c): a
+caller's error returns fmi2Error with a log line with status error that names what was
+wrong, values unchanged, and the instance is then in FMI's error state: the next doStep is
+fmi2Error with a log line. A step the model cannot take (a non-finite input) is fmi2Discard.
+Never Fatal.
 """
 from __future__ import annotations
 
@@ -78,14 +78,14 @@ def extracted(request, fmu_dir):
 
 
 def expect_refused(instance, status, *names):
-    """`status` is OK (pythonfmu cannot say Error from get/set), an error log names `names`,
-    and the next doStep is Discard with a log line."""
-    assert status == OK
+    """`status` is Error, an error log names `names`, and the next doStep is Error with a
+    log line."""
+    assert status == ERROR, STATUS.get(status, status)
     text = " ".join(instance.errors())
     for name in names:
         assert str(name) in text, (name, instance.log)
     before = len(instance.errors())
-    assert instance.call("doStep", 0.0, instance.step) == DISCARD
+    assert instance.call("doStep", 0.0, instance.step) == ERROR
     assert len(instance.errors()) > before and "error state" in instance.errors()[-1]
 
 
@@ -139,14 +139,14 @@ def test_misuse_matrix(extracted):
 
     # wrong call order: doStep before initialisation, after terminate; exit twice
     inst = fresh(initialised=False)
-    assert inst.call("doStep", 0.0, inst.step) == DISCARD and "before exitInitializationMode" in inst.errors()[-1]
+    assert inst.call("doStep", 0.0, inst.step) == ERROR and "before exitInitializationMode" in inst.errors()[-1]
     inst.free()
     inst = fresh()
-    assert inst.call("exitInitializationMode") == OK and "twice" in inst.errors()[-1]
+    assert inst.call("exitInitializationMode") == ERROR and "twice" in inst.errors()[-1]
     inst.free()
     inst = fresh()
     assert inst.call("terminate") == OK
-    assert inst.call("doStep", 0.0, inst.step) == DISCARD and "after terminate" in inst.errors()[-1]
+    assert inst.call("doStep", 0.0, inst.step) == ERROR and "after terminate" in inst.errors()[-1]
     inst.fmu.freeInstance()
 
     # zero, negative, non-finite steps, a step that does not start where the last ended
@@ -154,7 +154,7 @@ def test_misuse_matrix(extracted):
                                (0.0, math.nan, "not positive"), (0.0, math.inf, "not positive"),
                                (1.0, inst.step, "starts at"), (math.nan, inst.step, "not finite")):
         inst = fresh()
-        assert inst.call("doStep", start, size) == DISCARD, (start, size)
+        assert inst.call("doStep", start, size) == ERROR, (start, size)
         assert words in inst.errors()[-1], inst.log
         assert inst.call("doStep", 0.0, inst.step) == OK  # the refused step changed nothing
         inst.free()
@@ -174,14 +174,14 @@ def test_misuse_matrix(extracted):
         assert status == OK or inst.errors()
         inst.free()
 
-    # a parameter outside its range: initialisation refused with a line naming it, steps Discard
+    # a parameter outside its range: initialisation refused (Error) with a line naming it, steps Error
     inst = fresh(initialised=False)
     assert inst.call("setReal", [fixed.valueReference], [math.nan]) == OK
     assert inst.call("setupExperiment", None, 0.0) == OK
     assert inst.call("enterInitializationMode") == OK
-    assert inst.call("exitInitializationMode") == OK
+    assert inst.call("exitInitializationMode") == ERROR
     assert any(fixed.name in text or "initialisation refused" in text for text in inst.errors()), inst.log
-    assert inst.call("doStep", 0.0, inst.step) == DISCARD
+    assert inst.call("doStep", 0.0, inst.step) == ERROR
     inst.free()
 
     # an FMU state the FMU did not write: refused, not Fatal

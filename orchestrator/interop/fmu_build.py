@@ -4,7 +4,10 @@ from __future__ import annotations
 import ast
 import hashlib
 import html
+import os
 import re
+import shutil
+import subprocess
 import sys
 import tempfile
 import zipfile
@@ -14,6 +17,7 @@ from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
 from fmus.catalog import CATALOG, FMUS_DIR, FmuSource
+from fmus.fmu_binary import BACKEND_SUFFIX
 from fmus.host_requirements import REQUIREMENTS_FILE, parse_requirements
 
 #: pythonfmu options: no external tool (PyFMI and others reject it), FMU state with
@@ -209,8 +213,55 @@ def build_fmu(source: FmuSource, dest_dir: Path) -> Path:
                                              project_files=[package, requirements], **BUILD_OPTIONS))
         finally:
             _forget_build_imports(script, plan)
+    install_binary(path, source.model_name)
     add_documentation(path, source.script_path.parent / "documentation" / f"{source.model_name}.html")
     return path
+
+
+#: the C source of every FMU's Linux binary, in front of pythonfmu's (see `install_binary`)
+BINARY_SOURCE = FMUS_DIR / "binary" / "pamcosim_fmi2.c"
+
+
+def compile_binary(output: Path) -> Path:
+    """Compile `BINARY_SOURCE` into the shared library `output` with the C compiler named
+    by ``$CC`` (default ``cc``), against the FMI 2.0 headers that ship with fmpy."""
+    import fmpy
+
+    compiler = os.environ.get("CC", "cc")
+    if shutil.which(compiler) is None:
+        raise RuntimeError(f"building the FMUs needs a C compiler for their Linux binary: {compiler!r} is not "
+                           "on PATH (install gcc, e.g. `apt-get install gcc libc6-dev`, or set CC)")
+    headers = Path(fmpy.__file__).parent / "c-code"
+    command = [compiler, "-std=c11", "-D_GNU_SOURCE", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
+               "-Wall", "-Werror", f"-I{headers}", "-o", str(output), str(BINARY_SOURCE), "-ldl", "-pthread"]
+    run = subprocess.run(command, capture_output=True, text=True)
+    if run.returncode != 0:
+        raise RuntimeError(f"compiling {BINARY_SOURCE.name} failed ({' '.join(command)}):\n{run.stderr}")
+    return output
+
+
+def install_binary(fmu_path: Path, model_identifier: str) -> None:
+    """Put our binary in front of pythonfmu's in the FMU's ``binaries/linux64``: pythonfmu's
+    ``<model>.so`` becomes ``<model>.pythonfmu.so`` and ``<model>.so`` is ours, which
+    forwards every call to it (see ``fmus/binary/pamcosim_fmi2.c``). Other platforms keep
+    pythonfmu's binary alone."""
+    binary = f"binaries/linux64/{model_identifier}.so"
+    backend = f"binaries/linux64/{model_identifier}{BACKEND_SUFFIX}"
+    with tempfile.TemporaryDirectory(prefix="pamcosim_binary_") as tmp:
+        ours = compile_binary(Path(tmp) / f"{model_identifier}.so")
+        rewritten = Path(tmp) / fmu_path.name
+        with zipfile.ZipFile(fmu_path) as old, zipfile.ZipFile(rewritten, "w", zipfile.ZIP_DEFLATED) as new:
+            names = old.namelist()
+            if binary not in names:
+                raise RuntimeError(f"{fmu_path}: pythonfmu wrote no {binary}")
+            for info in old.infolist():
+                data = old.read(info)
+                if info.filename == binary:
+                    new.writestr(backend, data)
+                    new.write(ours, binary)
+                else:
+                    new.writestr(info, data)
+        shutil.move(str(rewritten), str(fmu_path))
 
 
 def _range_text(variable) -> str:
@@ -263,12 +314,17 @@ packages from the host's environment (also in <code>resources/{REQUIREMENTS_FILE
 Python must load libpython first (for example <code>LD_PRELOAD</code> of <code>libpython3.X.so</code>) and
 point <code>PYTHONPATH</code> at that environment's site-packages.</p>
 <h2>Errors</h2>
-<p>Invalid parameters are logged as errors at initialisation and every step is then refused with
-fmi2Discard; a non-finite input refuses the step without changing the state. A caller's error
-(an unknown value reference, a type mismatch, a fixed parameter or an output set after initialisation, a
-call out of order) is logged naming the reference; pythonfmu 0.7 reports such calls as fmi2OK (it cannot
-return fmi2Error from Python), so the instance then refuses every further doStep with fmi2Discard. No call
-returns fmi2Fatal.</p>
+<p>No call returns fmi2Fatal. A caller's error (an unknown value reference, a type mismatch, a fixed
+parameter or an output set after initialisation, a call out of order, a zero, negative or non-finite
+step) returns fmi2Error with a log message naming the reference, changes nothing, and leaves the instance
+in FMI's error state: every later doStep returns fmi2Error until the host resets the instance or
+restores a saved FMU state. Invalid parameters make exitInitializationMode return fmi2Error with a
+message naming the parameter. A non-finite input refuses the step with fmi2Discard without changing the
+state. The Linux binary <code>binaries/linux64/{e(md.coSimulation.modelIdentifier)}.so</code> is pam-cosim's
+C layer in front of pythonfmu's binary (<code>{e(md.coSimulation.modelIdentifier)}{e(BACKEND_SUFFIX)}</code>); it
+returns fmi2Error, which pythonfmu 0.7 cannot, and serves Real values from a store without calling
+Python. The Windows binary is pythonfmu's alone: there a caller's error is logged the same way but the
+call returns fmi2OK, and the error state refuses every doStep with fmi2Discard.</p>
 {default}
 <table><tr><th>name</th><th>causality</th><th>variability</th><th>type</th><th>unit</th><th>start</th>
 <th>range</th><th>meaning</th></tr>
@@ -316,7 +372,7 @@ def content_stamp(source: FmuSource) -> str:
     plan = bundle(source)
     digest = hashlib.sha256(f"{source.model_name}\0{version('pythonfmu')}\0{plan.package}".encode())
     narrative = source.script_path.parent / "documentation" / f"{source.model_name}.html"
-    for path in (source.script_path, narrative, MODEL_REFERENCE, Path(__file__)):
+    for path in (source.script_path, narrative, MODEL_REFERENCE, Path(__file__), BINARY_SOURCE):
         digest.update(str(path.name).encode() + b"\0" + (path.read_bytes() if path.is_file() else b""))
     for relative in plan.files:
         digest.update(str(relative).encode() + b"\0" + (FMUS_DIR / relative).read_bytes())

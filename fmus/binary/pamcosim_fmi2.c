@@ -1,0 +1,531 @@
+/*
+ * The Linux binary of every pam-cosim FMU: a thin FMI 2.0 co-simulation layer in front of
+ * pythonfmu's binary, which travels beside it in the FMU as <modelIdentifier>.pythonfmu.so.
+ *
+ * Every call is forwarded to pythonfmu's binary (which runs the Python slave), with two
+ * things pythonfmu 0.7 cannot do by itself:
+ *
+ * 1. fmi2Error. pythonfmu turns every Python exception into fmi2Fatal and has no way to
+ *    return fmi2Error. The Python slave (fmus/fmu_base.py) reports a caller's error (an
+ *    unknown value reference, a type mismatch, a fixed parameter set after initialisation, a
+ *    call out of order) by logging it and calling pamcosim_flag_error() during the call;
+ *    this layer then returns fmi2Error for that call.
+ *
+ * 2. Real values without a trip through Python. Once the slave is initialised it attaches a
+ *    store of every Real variable's value (pamcosim_attach). fmi2GetReal then reads the
+ *    store and fmi2SetReal of Real inputs writes it, in C. The slave reads the inputs from
+ *    the store at the start of each doStep and writes its outputs back at its end. Before
+ *    any other call reaches Python, inputs set since the last step are handed over through
+ *    pythonfmu's fmi2SetReal; after any call that may change values (a set, a state
+ *    restored, initialisation, reset) the store is read back through pythonfmu's
+ *    fmi2GetReal. A call the store cannot serve (a reference it does not hold, a variable
+ *    that is not an input) goes to Python, which checks it and logs what is wrong.
+ *
+ * Nothing of pythonfmu is copied here: this file only calls its exported FMI functions.
+ */
+#include <dlfcn.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+#define API __attribute__((visibility("default")))
+
+/* ------------------------------------------------------------------ pythonfmu's binary */
+
+typedef struct {
+    fmi2InstantiateTYPE *instantiate;
+    fmi2FreeInstanceTYPE *free_instance;
+    fmi2SetDebugLoggingTYPE *set_debug_logging;
+    fmi2SetupExperimentTYPE *setup_experiment;
+    fmi2EnterInitializationModeTYPE *enter_initialization_mode;
+    fmi2ExitInitializationModeTYPE *exit_initialization_mode;
+    fmi2TerminateTYPE *terminate;
+    fmi2ResetTYPE *reset;
+    fmi2GetRealTYPE *get_real;
+    fmi2GetIntegerTYPE *get_integer;
+    fmi2GetBooleanTYPE *get_boolean;
+    fmi2GetStringTYPE *get_string;
+    fmi2SetRealTYPE *set_real;
+    fmi2SetIntegerTYPE *set_integer;
+    fmi2SetBooleanTYPE *set_boolean;
+    fmi2SetStringTYPE *set_string;
+    fmi2GetFMUstateTYPE *get_fmu_state;
+    fmi2SetFMUstateTYPE *set_fmu_state;
+    fmi2FreeFMUstateTYPE *free_fmu_state;
+    fmi2SerializedFMUstateSizeTYPE *serialized_fmu_state_size;
+    fmi2SerializeFMUstateTYPE *serialize_fmu_state;
+    fmi2DeSerializeFMUstateTYPE *deserialize_fmu_state;
+    fmi2GetDirectionalDerivativeTYPE *get_directional_derivative;
+    fmi2SetRealInputDerivativesTYPE *set_real_input_derivatives;
+    fmi2GetRealOutputDerivativesTYPE *get_real_output_derivatives;
+    fmi2DoStepTYPE *do_step;
+    fmi2CancelStepTYPE *cancel_step;
+    fmi2GetStatusTYPE *get_status;
+    fmi2GetRealStatusTYPE *get_real_status;
+    fmi2GetIntegerStatusTYPE *get_integer_status;
+    fmi2GetBooleanStatusTYPE *get_boolean_status;
+    fmi2GetStringStatusTYPE *get_string_status;
+} Backend;
+
+static Backend backend;
+static char backend_problem[8192];
+static pthread_once_t backend_once = PTHREAD_ONCE_INIT;
+
+/* <this library's path without ".so"> + ".pythonfmu.so" */
+static void load_backend(void)
+{
+    Dl_info self;
+    char path[4096];
+    if (!dladdr((void *)&load_backend, &self) || self.dli_fname == NULL) {
+        snprintf(backend_problem, sizeof backend_problem, "cannot find the path of the FMU binary");
+        return;
+    }
+    size_t length = strlen(self.dli_fname);
+    if (length < 3 || strcmp(self.dli_fname + length - 3, ".so") != 0 || length + 16 > sizeof path) {
+        snprintf(backend_problem, sizeof backend_problem, "unexpected FMU binary path %.4096s", self.dli_fname);
+        return;
+    }
+    memcpy(path, self.dli_fname, length - 3);
+    strcpy(path + length - 3, ".pythonfmu.so");
+    void *handle = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (handle == NULL) {
+        const char *why = dlerror();
+        snprintf(backend_problem, sizeof backend_problem, "cannot load pythonfmu's binary %.4096s: %.2048s", path,
+                 why ? why : "unknown error");
+        return;
+    }
+#define RESOLVE(field, name)                                                                              \
+    do {                                                                                                  \
+        *(void **)&backend.field = dlsym(handle, name);                                                   \
+        if (backend.field == NULL) {                                                                      \
+            snprintf(backend_problem, sizeof backend_problem, "%.4096s has no function %s", path, name);    \
+            return;                                                                                       \
+        }                                                                                                 \
+    } while (0)
+    RESOLVE(instantiate, "fmi2Instantiate");
+    RESOLVE(free_instance, "fmi2FreeInstance");
+    RESOLVE(set_debug_logging, "fmi2SetDebugLogging");
+    RESOLVE(setup_experiment, "fmi2SetupExperiment");
+    RESOLVE(enter_initialization_mode, "fmi2EnterInitializationMode");
+    RESOLVE(exit_initialization_mode, "fmi2ExitInitializationMode");
+    RESOLVE(terminate, "fmi2Terminate");
+    RESOLVE(reset, "fmi2Reset");
+    RESOLVE(get_real, "fmi2GetReal");
+    RESOLVE(get_integer, "fmi2GetInteger");
+    RESOLVE(get_boolean, "fmi2GetBoolean");
+    RESOLVE(get_string, "fmi2GetString");
+    RESOLVE(set_real, "fmi2SetReal");
+    RESOLVE(set_integer, "fmi2SetInteger");
+    RESOLVE(set_boolean, "fmi2SetBoolean");
+    RESOLVE(set_string, "fmi2SetString");
+    RESOLVE(get_fmu_state, "fmi2GetFMUstate");
+    RESOLVE(set_fmu_state, "fmi2SetFMUstate");
+    RESOLVE(free_fmu_state, "fmi2FreeFMUstate");
+    RESOLVE(serialized_fmu_state_size, "fmi2SerializedFMUstateSize");
+    RESOLVE(serialize_fmu_state, "fmi2SerializeFMUstate");
+    RESOLVE(deserialize_fmu_state, "fmi2DeSerializeFMUstate");
+    RESOLVE(get_directional_derivative, "fmi2GetDirectionalDerivative");
+    RESOLVE(set_real_input_derivatives, "fmi2SetRealInputDerivatives");
+    RESOLVE(get_real_output_derivatives, "fmi2GetRealOutputDerivatives");
+    RESOLVE(do_step, "fmi2DoStep");
+    RESOLVE(cancel_step, "fmi2CancelStep");
+    RESOLVE(get_status, "fmi2GetStatus");
+    RESOLVE(get_real_status, "fmi2GetRealStatus");
+    RESOLVE(get_integer_status, "fmi2GetIntegerStatus");
+    RESOLVE(get_boolean_status, "fmi2GetBooleanStatus");
+    RESOLVE(get_string_status, "fmi2GetStringStatus");
+#undef RESOLVE
+}
+
+/* ------------------------------------------------------------------ one instance */
+
+typedef struct {
+    fmi2Component inner;              /* pythonfmu's instance */
+    int error_flagged;                /* the slave called pamcosim_flag_error() during this call */
+    /* the Real store (attached by the slave, see pamcosim_attach); n_references == 0 before */
+    size_t n_references;              /* value references 0 .. n_references-1 */
+    int *slot;                        /* per value reference: index in values, or -1 */
+    unsigned char *input;             /* per value reference: 1 for a Real input the store takes */
+    double *values;                   /* inputs first (n_inputs), then every other Real */
+    fmi2ValueReference *references;   /* value reference of each entry of values */
+    size_t n_inputs, n_values;
+    int inputs_pending;               /* inputs set in the store that the slave has not read */
+} Instance;
+
+/* the instance whose call is running on this thread (the slave asks for it) */
+static _Thread_local Instance *current_call;
+
+static fmi2Status worst(fmi2Status status, const Instance *instance)
+{
+    return instance->error_flagged && status < fmi2Error ? fmi2Error : status;
+}
+
+/* hand inputs set since the last step over to the slave (before a call that may read them) */
+static void hand_over_inputs(Instance *instance)
+{
+    if (!instance->inputs_pending)
+        return;
+    instance->inputs_pending = 0;
+    Instance *outer = current_call;
+    current_call = instance;
+    backend.set_real(instance->inner, instance->references, instance->n_inputs, instance->values);
+    current_call = outer;
+}
+
+/* read every Real back from the slave (after a call that may have changed values) */
+static void refresh_store(Instance *instance)
+{
+    if (instance->n_values == 0)
+        return;
+    int flagged = instance->error_flagged;
+    Instance *outer = current_call;
+    current_call = instance;
+    backend.get_real(instance->inner, instance->references, instance->n_values, instance->values);
+    current_call = outer;
+    instance->error_flagged = flagged;
+}
+
+static void detach(Instance *instance)
+{
+    free(instance->slot);
+    free(instance->input);
+    free(instance->values);
+    free(instance->references);
+    instance->slot = NULL;
+    instance->input = NULL;
+    instance->values = NULL;
+    instance->references = NULL;
+    instance->n_references = instance->n_inputs = instance->n_values = 0;
+    instance->inputs_pending = 0;
+}
+
+/* a forwarded call: `call` is an expression of `inner` */
+#define FORWARD(component, call, reads_inputs, changes_values)                                            \
+    do {                                                                                                  \
+        Instance *instance_ = (Instance *)(component);                                                    \
+        if (instance_ == NULL)                                                                            \
+            return fmi2Error;                                                                             \
+        fmi2Component inner = instance_->inner;                                                           \
+        if (reads_inputs)                                                                                 \
+            hand_over_inputs(instance_);                                                                  \
+        Instance *outer_ = current_call;                                                                  \
+        current_call = instance_;                                                                         \
+        instance_->error_flagged = 0;                                                                     \
+        fmi2Status status_ = (call);                                                                      \
+        current_call = outer_;                                                                            \
+        if (changes_values)                                                                               \
+            refresh_store(instance_);                                                                     \
+        return worst(status_, instance_);                                                                 \
+    } while (0)
+
+/* ------------------------------------------------------------------ the slave's side */
+
+/* The instance whose call is running on this thread, NULL outside a call of this binary. */
+API void *pamcosim_current(void)
+{
+    return current_call;
+}
+
+/* Make the call running on this thread return fmi2Error (the slave has logged why). */
+API void pamcosim_flag_error(void)
+{
+    if (current_call != NULL)
+        current_call->error_flagged = 1;
+}
+
+/* Attach the Real store of the instance whose call is running on this thread.
+ *
+ * references[0 .. n_values-1] are the value references of the Real variables the store
+ * holds, inputs first (n_inputs of them: those fmi2SetReal may write into the store);
+ * every reference is below n_references (the number of variables of the FMU). The values
+ * are read from the slave when the call ends. Returns 0 on success, -1 if there is no call
+ * running or memory runs out, -2 on a bad reference. */
+API int pamcosim_attach(size_t n_references, const fmi2ValueReference *references, size_t n_values,
+                        size_t n_inputs)
+{
+    Instance *instance = current_call;
+    if (instance == NULL || n_inputs > n_values)
+        return -1;
+    detach(instance);
+    instance->slot = malloc((n_references ? n_references : 1) * sizeof *instance->slot);
+    instance->input = calloc(n_references ? n_references : 1, 1);
+    instance->values = calloc(n_values ? n_values : 1, sizeof *instance->values);
+    instance->references = malloc((n_values ? n_values : 1) * sizeof *instance->references);
+    if (!instance->slot || !instance->input || !instance->values || !instance->references) {
+        detach(instance);
+        return -1;
+    }
+    for (size_t vr = 0; vr < n_references; ++vr)
+        instance->slot[vr] = -1;
+    for (size_t i = 0; i < n_values; ++i) {
+        fmi2ValueReference vr = references[i];
+        if (vr >= n_references || instance->slot[vr] != -1) {
+            detach(instance);
+            return -2;
+        }
+        instance->slot[vr] = (int)i;
+        instance->input[vr] = i < n_inputs;
+        instance->references[i] = vr;
+    }
+    instance->n_references = n_references;
+    instance->n_values = n_values;
+    instance->n_inputs = n_inputs;
+    return 0;
+}
+
+/* The inputs as the host set them, and where the other Reals go (for the slave's doStep). */
+API double *pamcosim_store(void)
+{
+    return current_call != NULL ? current_call->values : NULL;
+}
+
+/* ------------------------------------------------------------------ FMI 2.0 */
+
+API const char *fmi2GetTypesPlatform(void)
+{
+    return fmi2TypesPlatform;
+}
+
+API const char *fmi2GetVersion(void)
+{
+    return fmi2Version;
+}
+
+API fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                                  fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                                  fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    pthread_once(&backend_once, load_backend);
+    if (backend_problem[0] != '\0') {
+        if (functions != NULL && functions->logger != NULL)
+            functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError",
+                              "%s", backend_problem);
+        return NULL;
+    }
+    Instance *instance = calloc(1, sizeof *instance);
+    if (instance == NULL)
+        return NULL;
+    Instance *outer = current_call;
+    current_call = instance;
+    instance->inner = backend.instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions,
+                                          visible, loggingOn);
+    current_call = outer;
+    if (instance->inner == NULL) {
+        detach(instance);
+        free(instance);
+        return NULL;
+    }
+    return instance;
+}
+
+API void fmi2FreeInstance(fmi2Component c)
+{
+    Instance *instance = (Instance *)c;
+    if (instance == NULL)
+        return;
+    Instance *outer = current_call;
+    current_call = instance;
+    backend.free_instance(instance->inner);
+    current_call = outer;
+    detach(instance);
+    free(instance);
+}
+
+API fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                                   const fmi2String categories[])
+{
+    FORWARD(c, backend.set_debug_logging(inner, loggingOn, nCategories, categories), 0, 0);
+}
+
+API fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                                   fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    FORWARD(c, backend.setup_experiment(inner, toleranceDefined, tolerance, startTime, stopTimeDefined,
+                                        stopTime), 1, 1);
+}
+
+API fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    FORWARD(c, backend.enter_initialization_mode(inner), 1, 1);
+}
+
+API fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    FORWARD(c, backend.exit_initialization_mode(inner), 1, 1);
+}
+
+API fmi2Status fmi2Terminate(fmi2Component c)
+{
+    FORWARD(c, backend.terminate(inner), 1, 1);
+}
+
+/* pythonfmu's reset creates a new Python slave, which attaches a store of its own */
+API fmi2Status fmi2Reset(fmi2Component c)
+{
+    if (c != NULL)
+        detach((Instance *)c);
+    FORWARD(c, backend.reset(inner), 0, 0);
+}
+
+/* serve from the store when it holds every reference, else ask the slave */
+API fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    Instance *instance = (Instance *)c;
+    if (instance != NULL && instance->n_values != 0 && (nvr == 0 || (vr != NULL && value != NULL))) {
+        size_t i = 0;
+        for (; i < nvr; ++i) {
+            if (vr[i] >= instance->n_references || instance->slot[vr[i]] < 0)
+                break;
+            value[i] = instance->values[instance->slot[vr[i]]];
+        }
+        if (i == nvr)
+            return fmi2OK;
+    }
+    FORWARD(c, backend.get_real(inner, vr, nvr, value), 1, 0);
+}
+
+/* write inputs into the store when every reference is a Real input it takes, else ask the slave */
+API fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    Instance *instance = (Instance *)c;
+    if (instance != NULL && instance->n_values != 0 && (nvr == 0 || (vr != NULL && value != NULL))) {
+        size_t i = 0;
+        while (i < nvr && vr[i] < instance->n_references && instance->input[vr[i]])
+            ++i;
+        if (i == nvr) {
+            for (i = 0; i < nvr; ++i)
+                instance->values[instance->slot[vr[i]]] = value[i];
+            instance->inputs_pending = instance->inputs_pending || nvr > 0;
+            return fmi2OK;
+        }
+    }
+    FORWARD(c, backend.set_real(inner, vr, nvr, value), 1, 1);
+}
+
+API fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{
+    FORWARD(c, backend.get_integer(inner, vr, nvr, value), 1, 0);
+}
+
+API fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
+{
+    FORWARD(c, backend.get_boolean(inner, vr, nvr, value), 1, 0);
+}
+
+API fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
+{
+    FORWARD(c, backend.get_string(inner, vr, nvr, value), 1, 0);
+}
+
+API fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                              const fmi2Integer value[])
+{
+    FORWARD(c, backend.set_integer(inner, vr, nvr, value), 1, 1);
+}
+
+API fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                              const fmi2Boolean value[])
+{
+    FORWARD(c, backend.set_boolean(inner, vr, nvr, value), 1, 1);
+}
+
+API fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
+{
+    FORWARD(c, backend.set_string(inner, vr, nvr, value), 1, 1);
+}
+
+API fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
+{
+    FORWARD(c, backend.get_fmu_state(inner, state), 1, 0);
+}
+
+API fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
+{
+    FORWARD(c, backend.set_fmu_state(inner, state), 0, 1);
+}
+
+API fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
+{
+    FORWARD(c, backend.free_fmu_state(inner, state), 0, 0);
+}
+
+API fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
+{
+    FORWARD(c, backend.serialized_fmu_state_size(inner, state, size), 0, 0);
+}
+
+API fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte serializedState[],
+                                     size_t size)
+{
+    FORWARD(c, backend.serialize_fmu_state(inner, state, serializedState, size), 0, 0);
+}
+
+API fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
+                                       fmi2FMUstate *state)
+{
+    FORWARD(c, backend.deserialize_fmu_state(inner, serializedState, size, state), 0, 0);
+}
+
+API fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
+                                            size_t nUnknown, const fmi2ValueReference vKnown_ref[],
+                                            size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+{
+    FORWARD(c, backend.get_directional_derivative(inner, vUnknown_ref, nUnknown, vKnown_ref, nKnown, dvKnown,
+                                                  dvUnknown), 1, 0);
+}
+
+API fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                           const fmi2Integer order[], const fmi2Real value[])
+{
+    FORWARD(c, backend.set_real_input_derivatives(inner, vr, nvr, order, value), 1, 1);
+}
+
+API fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                            const fmi2Integer order[], fmi2Real value[])
+{
+    FORWARD(c, backend.get_real_output_derivatives(inner, vr, nvr, order, value), 1, 0);
+}
+
+/* the slave reads the inputs from the store and writes its outputs into it (fmus/fmu_base.py) */
+API fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                          fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    Instance *instance = (Instance *)c;
+    if (instance != NULL)
+        instance->inputs_pending = 0;
+    FORWARD(c, backend.do_step(inner, currentCommunicationPoint, communicationStepSize,
+                               noSetFMUStatePriorToCurrentPoint), 0, 0);
+}
+
+API fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    FORWARD(c, backend.cancel_step(inner), 0, 0);
+}
+
+API fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+{
+    FORWARD(c, backend.get_status(inner, s, value), 0, 0);
+}
+
+API fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
+{
+    FORWARD(c, backend.get_real_status(inner, s, value), 0, 0);
+}
+
+API fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
+{
+    FORWARD(c, backend.get_integer_status(inner, s, value), 0, 0);
+}
+
+API fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    FORWARD(c, backend.get_boolean_status(inner, s, value), 0, 0);
+}
+
+API fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
+{
+    FORWARD(c, backend.get_string_status(inner, s, value), 0, 0);
+}
