@@ -99,6 +99,15 @@ def cls_default(cls):
 
 
 _INF = math.inf
+
+
+def _one_call(functions: list) -> Callable[[], None]:
+    """One function that calls every function of `functions` (none: does nothing)."""
+    if len(functions) == 1:
+        return functions[0]
+    return lambda: [f() for f in functions] and None
+
+
 _CAUSALITY = {c.name: c for c in Fmi2Causality}
 _VARIABILITY = {v.name: v for v in Fmi2Variability}
 
@@ -146,7 +155,7 @@ class PamFmuBase(Fmi2Slave):
         pythonfmu_exit.register(fmu_binary.backend_path(self.resources, type(self).__name__))
         #: the FMU's own binary when this instance runs under it, and the Real store it serves
         self._binary = fmu_binary.open_binary(self.resources, type(self).__name__)
-        self._store: Optional[fmu_binary.RealStore] = None
+        self._store = False  # True once the binary serves values from its stores (`_attach_store`)
 
     # ------------------------------------------------------------------ registration
     def add_real(self, name: str, causality: str, unit: str, description: str, *,
@@ -421,32 +430,38 @@ class PamFmuBase(Fmi2Slave):
         if self._initialized:
             self._refuse_call("Illegal call sequence: enterInitializationMode after exitInitializationMode")
             return
-        if self._binary is not None and self._store is None:
+        if self._binary is not None and not self._store:
             self._attach_store()
 
     def _attach_store(self) -> None:
-        """Hand the FMU's binary the Real store (every variable is registered by now): Real
-        inputs with plain attributes, then outputs and locals that a step changes, then the
-        rest. `do_step` reads the inputs from it and writes the changing values into it."""
-        inputs, dynamic, static = [], [], []
-        for vr, var in self._by_type[Real].items():
-            if var.causality == Fmi2Causality.input:
-                if vr in self._plain_set and vr in self._plain_get:
-                    inputs.append(vr)
-            elif var.variability in (Fmi2Variability.continuous, Fmi2Variability.discrete):
-                dynamic.append(vr)
-            else:
-                static.append(vr)
-        store = self._binary.attach_store(len(self.vars), inputs, dynamic, static)
-        if store is None:
-            return
-        self._store = store
-        self._store_inputs = tuple(self._by_type[Real][vr].local_name for vr in inputs)
-        readers = [self._by_type[Real][vr] for vr in dynamic]
-        if all(var.value_reference in self._plain_get for var in readers) and len(readers) > 1:
-            self._store_dynamic = attrgetter(*(var.local_name for var in readers))
-        else:
-            self._store_dynamic = lambda _, getters=tuple(var.getter for var in readers): [g() for g in getters]
+        """Hand the FMU's binary a store per type (every variable is registered by now): the
+        Real inputs with plain attributes, then the outputs and locals a step changes, then
+        the rest. The binary serves gets of all of them and sets of the Real inputs; `do_step`
+        reads the Real inputs from it and writes the changing values into it. Inputs of the
+        other types and String outputs stay with pythonfmu."""
+        pulls, pushes = [], []
+        for kind, table in self._by_type.items():
+            inputs, dynamic, static = [], [], []
+            for vr, var in table.items():
+                if var.causality == Fmi2Causality.input:
+                    if kind is Real and vr in self._plain_set and vr in self._plain_get:
+                        inputs.append(vr)
+                elif var.variability in (Fmi2Variability.continuous, Fmi2Variability.discrete):
+                    if kind is not String:
+                        dynamic.append(vr)
+                else:
+                    static.append(vr)
+            if not (inputs or dynamic or static):
+                continue
+            store = self._binary.attach_store(kind.__name__, len(self.vars), inputs, dynamic, static)
+            if store is None:  # refused: pythonfmu serves every call, as without our binary
+                self._binary.detach_stores()
+                return
+            pulls.append(store.input_reader(self.__dict__, [table[vr].local_name for vr in inputs]))
+            pushes.append(store.dynamic_writer(self, [table[vr] for vr in dynamic], self._plain_get))
+        self._pull_inputs = _one_call([f for f in pulls if f is not None])
+        self._push_outputs = _one_call([f for f in pushes if f is not None])
+        self._store = True
 
     def exit_initialization_mode(self):
         if self._initialized or self._failure is not None:
@@ -466,14 +481,12 @@ class PamFmuBase(Fmi2Slave):
         self._terminated = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        store = self._store
-        if store is None:
+        if not self._store:
             return self._do_step(current_time, step_size)
-        self.__dict__.update(zip(self._store_inputs, store.inputs()))
-        try:
-            return self._do_step(current_time, step_size)
-        finally:
-            store.write_dynamic(self._store_dynamic(self))
+        self._pull_inputs()
+        accepted = self._do_step(current_time, step_size)  # never raises
+        self._push_outputs()
+        return accepted
 
     def _do_step(self, current_time: float, step_size: float) -> bool:
         time = self._time

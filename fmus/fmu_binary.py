@@ -6,10 +6,10 @@ things pythonfmu 0.7 lacks:
 
 - `FmuBinary.flag_error`: the FMI call in progress returns ``fmi2Error`` (pythonfmu itself
   can only say OK, Discard or Fatal);
-- `FmuBinary.attach_store`: a store of every Real value in C memory, from which the binary
-  serves ``fmi2GetReal`` and into which it writes ``fmi2SetReal`` of Real inputs without
-  calling Python. The slave reads its inputs from the store when a step starts and writes
-  its outputs into it when the step ends (`RealStore`).
+- `FmuBinary.attach_store`: stores of the variables' values in C memory, from which the
+  binary serves fmi2GetReal/Integer/Boolean/String and into which it writes fmi2SetReal of
+  Real inputs without calling Python. The slave reads its inputs from the store when a
+  step starts and writes its outputs and locals into it when the step ends (`Store`).
 
 Where the FMU runs under pythonfmu's binary alone (Windows, an FMU built before this layer
 existed) `open_binary` returns None and the slave works as before, through pythonfmu.
@@ -21,9 +21,10 @@ import os
 import struct
 import sys
 from pathlib import Path
-from typing import Optional, Sequence
+from operator import attrgetter
+from typing import Callable, Optional, Sequence
 
-__all__ = ["BACKEND_SUFFIX", "FmuBinary", "RealStore", "binary_path", "backend_path", "open_binary"]
+__all__ = ["BACKEND_SUFFIX", "STORE_TYPES", "FmuBinary", "Store", "binary_path", "backend_path", "open_binary"]
 
 #: pythonfmu's binary travels beside ours as <model identifier> + BACKEND_SUFFIX
 BACKEND_SUFFIX = ".pythonfmu.so"
@@ -47,27 +48,54 @@ def backend_path(resources: Optional[str], model_identifier: str) -> Optional[Pa
     return backend if backend.is_file() else binary
 
 
-class RealStore:
-    """The Real values the binary serves without Python, as the slave reads and writes them.
+#: variable type -> (number of its store in the binary, struct format of one value)
+STORE_TYPES = {"Real": (0, "d"), "Integer": (1, "i"), "Boolean": (2, "i"), "String": (3, None)}
 
-    Layout (doubles): the `inputs` first, then the `dynamic` variables (outputs and locals,
-    written after every step), then the rest (parameters, read back by the binary after any
-    call that may change them).
+
+class Store:
+    """The values of one variable type the binary serves without Python, as the slave reads
+    and writes them.
+
+    Layout: the inputs first (Real only), then the dynamic variables (outputs and locals,
+    written by the slave after every step), then the rest (parameters, read back by the
+    binary after any call that may change them). The two methods return closures for the
+    slave's `do_step`, so a step pays one Python call for its inputs and one for its outputs.
+    Strings are copies the binary owns: the slave never reads or writes them.
     """
 
-    def __init__(self, address: int, n_inputs: int, n_dynamic: int, n_values: int):
-        self._buffer = (ctypes.c_double * max(n_values, 1)).from_address(address)
-        self._inputs = struct.Struct(f"={n_inputs}d")
-        self._dynamic = struct.Struct(f"={n_dynamic}d")
-        self._dynamic_offset = 8 * n_inputs
+    def __init__(self, address: int, value_format: Optional[str], n_inputs: int):
+        self._format = value_format
+        self._n_inputs = n_inputs
+        self._address = address
 
-    def inputs(self) -> tuple:
-        """The inputs as the host last set them (floats, in the order given to `attach_store`)."""
-        return self._inputs.unpack_from(self._buffer, 0)
+    def _view(self, count: int):
+        c_type = ctypes.c_double if self._format == "d" else ctypes.c_int
+        return memoryview((c_type * max(count, 1)).from_address(self._address)).cast("B")
 
-    def write_dynamic(self, values: Sequence[float]) -> None:
-        """Publish the outputs and locals after a step (in the order given to `attach_store`)."""
-        self._dynamic.pack_into(self._buffer, self._dynamic_offset, *values)
+    def input_reader(self, attributes: dict, names: Sequence[str]) -> Optional[Callable[[], None]]:
+        """A function that sets ``attributes[name]`` to each input as the host last set it
+        (`names` in the order given to `FmuBinary.attach_store`); None without inputs."""
+        if not names:
+            return None
+        unpack, buffer = struct.Struct(f"={len(names)}{self._format}").unpack_from, self._view(len(names))
+        update, names = attributes.update, tuple(names)
+        return lambda: update(zip(names, unpack(buffer, 0)))
+
+    def dynamic_writer(self, slave, variables: Sequence, plain: set) -> Optional[Callable[[], None]]:
+        """A function that writes the values of `variables` (the dynamic ones, in the order
+        given to `FmuBinary.attach_store`) into the store: read as attributes of `slave` where
+        their references are in `plain`, else through their getters; None without any."""
+        if not variables:
+            return None
+        pack, offset = struct.Struct(f"={len(variables)}{self._format}").pack_into, struct.calcsize(self._format) * self._n_inputs
+        buffer = self._view(self._n_inputs + len(variables))
+        if all(var.value_reference in plain for var in variables):
+            read = attrgetter(*(var.local_name for var in variables))
+            if len(variables) == 1:
+                return lambda: pack(buffer, offset, read(slave))
+            return lambda: pack(buffer, offset, *read(slave))
+        getters = tuple(var.getter for var in variables)
+        return lambda: pack(buffer, offset, *[get() for get in getters])
 
 
 class FmuBinary:
@@ -80,29 +108,40 @@ class FmuBinary:
         self._flag_error.argtypes = ()
         self._attach = library.pamcosim_attach
         self._attach.restype = ctypes.c_int
-        self._attach.argtypes = (ctypes.c_size_t, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t, ctypes.c_size_t)
+        self._attach.argtypes = (ctypes.c_int, ctypes.c_size_t, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                                 ctypes.c_size_t)
         self._store = library.pamcosim_store
         self._store.restype = ctypes.c_void_p
-        self._store.argtypes = ()
+        self._store.argtypes = (ctypes.c_int,)
+        self._detach = library.pamcosim_detach
+        self._detach.restype = None
+        self._detach.argtypes = ()
+
+    def detach_stores(self) -> None:
+        """Take back every store of the instance of the call in progress (all calls then go
+        through pythonfmu)."""
+        self._detach()
 
     def flag_error(self) -> None:
         """The FMI call in progress returns fmi2Error (log the reason before or after)."""
         self._flag_error()
 
-    def attach_store(self, n_references: int, inputs: Sequence[int], dynamic: Sequence[int],
-                     static: Sequence[int]) -> Optional[RealStore]:
-        """Give the binary the Real value references it serves from C: `inputs` (the host's
-        fmi2SetReal writes them into the store), `dynamic` (written by the slave after each
-        step) and `static` (every other Real). Call it during an FMI call (the store belongs to
-        that call's instance). None if the binary refuses (no call running)."""
+    def attach_store(self, kind: str, n_references: int, inputs: Sequence[int], dynamic: Sequence[int],
+                     static: Sequence[int]) -> Optional[Store]:
+        """Give the binary the value references of type `kind` ("Real", "Integer", "Boolean",
+        "String") it serves from C: `inputs` (Real only: the host's fmi2SetReal writes them
+        into the store), `dynamic` (written by the slave after each step) and `static` (read
+        back by the binary after calls that may change them). Call it during an FMI call (the
+        store belongs to that call's instance). None if the binary refuses."""
+        number, value_format = STORE_TYPES[kind]
         references = tuple(inputs) + tuple(dynamic) + tuple(static)
         array = (ctypes.c_uint * max(len(references), 1))(*references)
-        if self._attach(n_references, array, len(references), len(inputs)) != 0:
+        if self._attach(number, n_references, array, len(references), len(inputs)) != 0:
             return None
-        address = self._store()
+        address = self._store(number)
         if not address:
             return None
-        return RealStore(address, len(inputs), len(dynamic), len(references))
+        return Store(address, value_format, len(inputs))
 
 
 def open_binary(resources: Optional[str], model_identifier: str) -> Optional[FmuBinary]:

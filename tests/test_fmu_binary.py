@@ -70,8 +70,14 @@ def input_values(md, k):
 
 def sequence(run, md):
     """Steps with new inputs each step (read back before the step), a state saved at step 5
-    and restored at step 12, a reset and a step after it; every Real read after each."""
-    reals = [v.valueReference for v in md.modelVariables if v.type == "Real"]
+    and restored at step 12, a reset and a step after it; every variable of every type read
+    after each."""
+    by_type = {kind: [v.valueReference for v in md.modelVariables if v.type == kind]
+               for kind in ("Real", "Integer", "Boolean", "String")}
+
+    def every_value():
+        return [getattr(run.fmu, f"get{kind}")(references) for kind, references in by_type.items() if references]
+
     inputs = [v.valueReference for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
     h = float(md.defaultExperiment.stepSize) if md.defaultExperiment and md.defaultExperiment.stepSize else 0.005
     seen, t, saved = [], 0.0, None
@@ -84,19 +90,19 @@ def sequence(run, md):
         if k == 12:
             state, t = saved
             run.fmu.setFMUstate(state)
-            seen.append(run.fmu.getReal(reals))
+            seen.append(every_value())
         run.fmu.doStep(t, h)
         t += h
-        seen.append(run.fmu.getReal(reals))
+        seen.append(every_value())
     run.fmu.reset()
-    seen.append(run.fmu.getReal(reals))
+    seen.append(every_value())
     run.fmu.setupExperiment(startTime=0.0)
     run.fmu.enterInitializationMode()
     run.fmu.exitInitializationMode()
     if inputs:
         run.fmu.setReal(inputs, input_values(md, 3))
     run.fmu.doStep(0.0, h)
-    seen.append(run.fmu.getReal(reals))
+    seen.append(every_value())
     return seen
 
 

@@ -2,8 +2,9 @@
  * The Linux binary of every pam-cosim FMU: a thin FMI 2.0 co-simulation layer in front of
  * pythonfmu's binary, which travels beside it in the FMU as <modelIdentifier>.pythonfmu.so.
  *
- * Every call is forwarded to pythonfmu's binary (which runs the Python slave), with two
- * things pythonfmu 0.7 cannot do by itself:
+ * Every call is forwarded to pythonfmu's binary (which runs the Python slave), with three
+ * things pythonfmu 0.7 cannot do by itself (the third, a Python thread state kept per host
+ * thread, is described at `keep_thread_state`):
  *
  * 1. fmi2Error. pythonfmu turns every Python exception into fmi2Fatal and has no way to
  *    return fmi2Error. The Python slave (fmus/fmu_base.py) reports a caller's error (an
@@ -11,15 +12,17 @@
  *    call out of order) by logging it and calling pamcosim_flag_error() during the call;
  *    this layer then returns fmi2Error for that call.
  *
- * 2. Real values without a trip through Python. Once the slave is initialised it attaches a
- *    store of every Real variable's value (pamcosim_attach). fmi2GetReal then reads the
- *    store and fmi2SetReal of Real inputs writes it, in C. The slave reads the inputs from
- *    the store at the start of each doStep and writes its outputs back at its end. Before
- *    any other call reaches Python, inputs set since the last step are handed over through
- *    pythonfmu's fmi2SetReal; after any call that may change values (a set, a state
- *    restored, initialisation, reset) the store is read back through pythonfmu's
- *    fmi2GetReal. A call the store cannot serve (a reference it does not hold, a variable
- *    that is not an input) goes to Python, which checks it and logs what is wrong.
+ * 2. Values without a trip through Python. When the slave enters initialisation it attaches
+ *    a store of its variables' values, one per type (pamcosim_attach). fmi2GetReal,
+ *    fmi2GetInteger, fmi2GetBoolean and fmi2GetString then read the store, and fmi2SetReal
+ *    of Real inputs writes it, in C. The slave reads the Real inputs from the store at the
+ *    start of each doStep and writes its outputs back at its end. Before any other call
+ *    reaches Python, inputs set since the last step are handed over through pythonfmu's
+ *    fmi2SetReal; after any call that may change values (a set, a state restored,
+ *    initialisation, terminate) the store is read back through pythonfmu's getters. A call
+ *    the store cannot serve (a reference it does not hold, a set of anything but a Real
+ *    input) goes to Python, which checks it and logs what is wrong. A reset detaches the
+ *    store (pythonfmu creates a new Python slave, which attaches its own).
  *
  * Nothing of pythonfmu is copied here: this file only calls its exported FMI functions.
  */
@@ -140,19 +143,72 @@ static void load_backend(void)
 #undef RESOLVE
 }
 
+/* ------------------------------------------------------------------ host threads and Python
+
+ * pythonfmu enters Python with PyGILState_Ensure and leaves with PyGILState_Release. On a host
+ * thread that has no Python thread state (every thread of a C++ master such as libcosim or
+ * Ecos, the main thread of a C host) that pair creates a thread state and destroys it again
+ * on every call: allocations, and an mmap/munmap of the thread's frame stack in Python 3.11.
+ * `keep_thread_state` gives such a thread one thread state for good (created with the GIL,
+ * which it releases at once), so pythonfmu's calls only take and release the GIL. Threads
+ * that already have one (any thread of a Python host) are left alone. The Python C API is
+ * looked up in the process (the host has libpython loaded, or pythonfmu could not run). */
+
+typedef void *(*python_pointer_function)(void);
+typedef int (*python_int_function)(void);
+
+static struct {
+    python_int_function is_initialized;         /* Py_IsInitialized */
+    python_pointer_function this_thread_state;  /* PyGILState_GetThisThreadState */
+    python_int_function gil_ensure;             /* PyGILState_Ensure (returns an enum) */
+    python_pointer_function save_thread;        /* PyEval_SaveThread */
+} python;
+static pthread_once_t python_once = PTHREAD_ONCE_INIT;
+static _Thread_local int thread_state_kept;
+
+static void find_python(void)
+{
+    *(void **)&python.is_initialized = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    *(void **)&python.this_thread_state = dlsym(RTLD_DEFAULT, "PyGILState_GetThisThreadState");
+    *(void **)&python.gil_ensure = dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    *(void **)&python.save_thread = dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
+}
+
+static void keep_thread_state(void)
+{
+    if (thread_state_kept)
+        return;
+    pthread_once(&python_once, find_python);
+    if (!python.is_initialized || !python.this_thread_state || !python.gil_ensure || !python.save_thread)
+        return;
+    if (!python.is_initialized())
+        return; /* not yet: pythonfmu starts the interpreter in the first fmi2Instantiate */
+    thread_state_kept = 1;
+    if (python.this_thread_state() != NULL)
+        return; /* a Python thread, or one whose state someone else keeps */
+    python.gil_ensure();  /* a thread state for this thread, and the GIL ... */
+    python.save_thread(); /* ... released again; the thread state stays */
+}
+
 /* ------------------------------------------------------------------ one instance */
+
+/* the variable types, as pamcosim_attach numbers them */
+enum { REAL, INTEGER, BOOLEAN, STRING, N_TYPES };
+
+/* the values of one type the binary serves without Python (attached by the slave) */
+typedef struct {
+    size_t n_values, n_inputs;        /* inputs first (Real only: fmi2SetReal writes them) */
+    fmi2ValueReference *references;   /* value reference of each value */
+    int *slot;                        /* per value reference: index in the values, or -1 */
+    void *values;                     /* double[], fmi2Integer[], fmi2Boolean[] or char *[] (copies) */
+} Store;
 
 typedef struct {
     fmi2Component inner;              /* pythonfmu's instance */
     int error_flagged;                /* the slave called pamcosim_flag_error() during this call */
-    /* the Real store (attached by the slave, see pamcosim_attach); n_references == 0 before */
-    size_t n_references;              /* value references 0 .. n_references-1 */
-    int *slot;                        /* per value reference: index in values, or -1 */
-    unsigned char *input;             /* per value reference: 1 for a Real input the store takes */
-    double *values;                   /* inputs first (n_inputs), then every other Real */
-    fmi2ValueReference *references;   /* value reference of each entry of values */
-    size_t n_inputs, n_values;
-    int inputs_pending;               /* inputs set in the store that the slave has not read */
+    size_t n_references;              /* value references 0 .. n_references-1 (0: no store yet) */
+    Store store[N_TYPES];
+    int inputs_pending;               /* Real inputs set in the store that the slave has not read */
 } Instance;
 
 /* the instance whose call is running on this thread (the slave asks for it) */
@@ -163,42 +219,70 @@ static fmi2Status worst(fmi2Status status, const Instance *instance)
     return instance->error_flagged && status < fmi2Error ? fmi2Error : status;
 }
 
-/* hand inputs set since the last step over to the slave (before a call that may read them) */
+/* hand Real inputs set since the last step over to the slave (before a call that may read them) */
 static void hand_over_inputs(Instance *instance)
 {
     if (!instance->inputs_pending)
         return;
     instance->inputs_pending = 0;
+    Store *real = &instance->store[REAL];
     Instance *outer = current_call;
     current_call = instance;
-    backend.set_real(instance->inner, instance->references, instance->n_inputs, instance->values);
+    backend.set_real(instance->inner, real->references, real->n_inputs, real->values);
     current_call = outer;
 }
 
-/* read every Real back from the slave (after a call that may have changed values) */
+/* read every stored value back from the slave (after a call that may have changed values) */
 static void refresh_store(Instance *instance)
 {
-    if (instance->n_values == 0)
+    if (instance->n_references == 0)
         return;
     int flagged = instance->error_flagged;
     Instance *outer = current_call;
     current_call = instance;
-    backend.get_real(instance->inner, instance->references, instance->n_values, instance->values);
+    Store *store = instance->store;
+    fmi2Component inner = instance->inner;
+    if (store[REAL].n_values)
+        backend.get_real(inner, store[REAL].references, store[REAL].n_values, store[REAL].values);
+    if (store[INTEGER].n_values)
+        backend.get_integer(inner, store[INTEGER].references, store[INTEGER].n_values, store[INTEGER].values);
+    if (store[BOOLEAN].n_values)
+        backend.get_boolean(inner, store[BOOLEAN].references, store[BOOLEAN].n_values, store[BOOLEAN].values);
+    size_t n_strings = store[STRING].n_values;
+    fmi2String *fetched = n_strings ? malloc(n_strings * sizeof *fetched) : NULL;
+    if (fetched != NULL) {
+        char **copies = store[STRING].values;
+        if (backend.get_string(inner, store[STRING].references, n_strings, fetched) <= fmi2Warning) {
+            for (size_t i = 0; i < n_strings; ++i) {
+                char *copy = strdup(fetched[i] ? fetched[i] : "");
+                if (copy != NULL) {
+                    free(copies[i]);
+                    copies[i] = copy;
+                }
+            }
+        }
+        free(fetched);
+    }
     current_call = outer;
     instance->error_flagged = flagged;
 }
 
+static void free_store(Store *store, int type)
+{
+    if (type == STRING && store->values != NULL)
+        for (size_t i = 0; i < store->n_values; ++i)
+            free(((char **)store->values)[i]);
+    free(store->references);
+    free(store->slot);
+    free(store->values);
+    memset(store, 0, sizeof *store);
+}
+
 static void detach(Instance *instance)
 {
-    free(instance->slot);
-    free(instance->input);
-    free(instance->values);
-    free(instance->references);
-    instance->slot = NULL;
-    instance->input = NULL;
-    instance->values = NULL;
-    instance->references = NULL;
-    instance->n_references = instance->n_inputs = instance->n_values = 0;
+    for (int type = 0; type < N_TYPES; ++type)
+        free_store(&instance->store[type], type);
+    instance->n_references = 0;
     instance->inputs_pending = 0;
 }
 
@@ -209,6 +293,7 @@ static void detach(Instance *instance)
         if (instance_ == NULL)                                                                            \
             return fmi2Error;                                                                             \
         fmi2Component inner = instance_->inner;                                                           \
+        keep_thread_state();                                                                              \
         if (reads_inputs)                                                                                 \
             hand_over_inputs(instance_);                                                                  \
         Instance *outer_ = current_call;                                                                  \
@@ -219,6 +304,24 @@ static void detach(Instance *instance)
         if (changes_values)                                                                               \
             refresh_store(instance_);                                                                     \
         return worst(status_, instance_);                                                                 \
+    } while (0)
+
+/* serve a get from the store when it holds every reference (else fall through to Python) */
+#define SERVE_GET(component, type, ctype, vr, nvr, value)                                                 \
+    do {                                                                                                  \
+        Instance *instance_ = (Instance *)(component);                                                    \
+        if (instance_ != NULL && instance_->n_references != 0 && (nvr == 0 || (vr != NULL && value != NULL))) { \
+            const Store *store_ = &instance_->store[type];                                                \
+            const ctype *values_ = store_->values;                                                        \
+            size_t i_ = 0;                                                                                \
+            for (; i_ < nvr; ++i_) {                                                                      \
+                if (vr[i_] >= instance_->n_references || store_->slot[vr[i_]] < 0)                        \
+                    break;                                                                                \
+                value[i_] = values_[store_->slot[vr[i_]]];                                                \
+            }                                                                                             \
+            if (i_ == nvr)                                                                                \
+                return fmi2OK;                                                                            \
+        }                                                                                                 \
     } while (0)
 
 /* ------------------------------------------------------------------ the slave's side */
@@ -236,50 +339,59 @@ API void pamcosim_flag_error(void)
         current_call->error_flagged = 1;
 }
 
-/* Attach the Real store of the instance whose call is running on this thread.
+/* Attach the store of one type (0 Real, 1 Integer, 2 Boolean, 3 String) of the instance whose
+ * call is running on this thread.
  *
- * references[0 .. n_values-1] are the value references of the Real variables the store
- * holds, inputs first (n_inputs of them: those fmi2SetReal may write into the store);
- * every reference is below n_references (the number of variables of the FMU). The values
- * are read from the slave when the call ends. Returns 0 on success, -1 if there is no call
- * running or memory runs out, -2 on a bad reference. */
-API int pamcosim_attach(size_t n_references, const fmi2ValueReference *references, size_t n_values,
+ * references[0 .. n_values-1] are the value references the store holds, inputs first
+ * (n_inputs of them, Real only: those fmi2SetReal may write into the store); every
+ * reference is below n_references (the number of variables of the FMU). The values are read
+ * from the slave when the call ends. Returns 0 on success, -1 if there is no call running,
+ * the arguments do not fit or memory runs out, -2 on a bad or repeated reference. */
+API int pamcosim_attach(int type, size_t n_references, const fmi2ValueReference *references, size_t n_values,
                         size_t n_inputs)
 {
     Instance *instance = current_call;
-    if (instance == NULL || n_inputs > n_values)
+    if (instance == NULL || type < 0 || type >= N_TYPES || n_inputs > n_values || (type != REAL && n_inputs)
+        || (instance->n_references != 0 && instance->n_references != n_references))
         return -1;
-    detach(instance);
-    instance->slot = malloc((n_references ? n_references : 1) * sizeof *instance->slot);
-    instance->input = calloc(n_references ? n_references : 1, 1);
-    instance->values = calloc(n_values ? n_values : 1, sizeof *instance->values);
-    instance->references = malloc((n_values ? n_values : 1) * sizeof *instance->references);
-    if (!instance->slot || !instance->input || !instance->values || !instance->references) {
-        detach(instance);
+    static const size_t sizes[N_TYPES] = {sizeof(double), sizeof(fmi2Integer), sizeof(fmi2Boolean), sizeof(char *)};
+    Store *store = &instance->store[type];
+    free_store(store, type);
+    store->slot = malloc((n_references ? n_references : 1) * sizeof *store->slot);
+    store->values = calloc(n_values ? n_values : 1, sizes[type]);
+    store->references = malloc((n_values ? n_values : 1) * sizeof *store->references);
+    if (!store->slot || !store->values || !store->references) {
+        free_store(store, type);
         return -1;
     }
     for (size_t vr = 0; vr < n_references; ++vr)
-        instance->slot[vr] = -1;
+        store->slot[vr] = -1;
     for (size_t i = 0; i < n_values; ++i) {
         fmi2ValueReference vr = references[i];
-        if (vr >= n_references || instance->slot[vr] != -1) {
-            detach(instance);
+        if (vr >= n_references || store->slot[vr] != -1) {
+            free_store(store, type);
             return -2;
         }
-        instance->slot[vr] = (int)i;
-        instance->input[vr] = i < n_inputs;
-        instance->references[i] = vr;
+        store->slot[vr] = (int)i;
+        store->references[i] = vr;
     }
+    store->n_values = n_values;
+    store->n_inputs = n_inputs;
     instance->n_references = n_references;
-    instance->n_values = n_values;
-    instance->n_inputs = n_inputs;
     return 0;
 }
 
-/* The inputs as the host set them, and where the other Reals go (for the slave's doStep). */
-API double *pamcosim_store(void)
+/* Detach every store of the instance whose call is running (the binary serves nothing then). */
+API void pamcosim_detach(void)
 {
-    return current_call != NULL ? current_call->values : NULL;
+    if (current_call != NULL)
+        detach(current_call);
+}
+
+/* The values of one type's store (for the slave's doStep), NULL outside a call. */
+API void *pamcosim_store(int type)
+{
+    return current_call != NULL && type >= 0 && type < N_TYPES ? current_call->store[type].values : NULL;
 }
 
 /* ------------------------------------------------------------------ FMI 2.0 */
@@ -310,9 +422,11 @@ API fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi
         return NULL;
     Instance *outer = current_call;
     current_call = instance;
+    keep_thread_state();
     instance->inner = backend.instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions,
                                           visible, loggingOn);
     current_call = outer;
+    keep_thread_state(); /* the first instantiate of a process has just started Python */
     if (instance->inner == NULL) {
         detach(instance);
         free(instance);
@@ -326,6 +440,7 @@ API void fmi2FreeInstance(fmi2Component c)
     Instance *instance = (Instance *)c;
     if (instance == NULL)
         return;
+    keep_thread_state();
     Instance *outer = current_call;
     current_call = instance;
     backend.free_instance(instance->inner);
@@ -370,34 +485,27 @@ API fmi2Status fmi2Reset(fmi2Component c)
     FORWARD(c, backend.reset(inner), 0, 0);
 }
 
-/* serve from the store when it holds every reference, else ask the slave */
+/* the getters: from the store when it holds every reference, else through the slave */
 API fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
-    Instance *instance = (Instance *)c;
-    if (instance != NULL && instance->n_values != 0 && (nvr == 0 || (vr != NULL && value != NULL))) {
-        size_t i = 0;
-        for (; i < nvr; ++i) {
-            if (vr[i] >= instance->n_references || instance->slot[vr[i]] < 0)
-                break;
-            value[i] = instance->values[instance->slot[vr[i]]];
-        }
-        if (i == nvr)
-            return fmi2OK;
-    }
+    SERVE_GET(c, REAL, double, vr, nvr, value);
     FORWARD(c, backend.get_real(inner, vr, nvr, value), 1, 0);
 }
 
-/* write inputs into the store when every reference is a Real input it takes, else ask the slave */
+/* write Real inputs into the store when every reference is one, else set them through the slave */
 API fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
     Instance *instance = (Instance *)c;
-    if (instance != NULL && instance->n_values != 0 && (nvr == 0 || (vr != NULL && value != NULL))) {
+    if (instance != NULL && instance->n_references != 0 && (nvr == 0 || (vr != NULL && value != NULL))) {
+        const Store *real = &instance->store[REAL];
         size_t i = 0;
-        while (i < nvr && vr[i] < instance->n_references && instance->input[vr[i]])
+        while (i < nvr && vr[i] < instance->n_references && real->slot[vr[i]] >= 0
+               && (size_t)real->slot[vr[i]] < real->n_inputs)
             ++i;
         if (i == nvr) {
+            double *values = real->values;
             for (i = 0; i < nvr; ++i)
-                instance->values[instance->slot[vr[i]]] = value[i];
+                values[real->slot[vr[i]]] = value[i];
             instance->inputs_pending = instance->inputs_pending || nvr > 0;
             return fmi2OK;
         }
@@ -407,16 +515,19 @@ API fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_
 
 API fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
 {
+    SERVE_GET(c, INTEGER, fmi2Integer, vr, nvr, value);
     FORWARD(c, backend.get_integer(inner, vr, nvr, value), 1, 0);
 }
 
 API fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
 {
+    SERVE_GET(c, BOOLEAN, fmi2Boolean, vr, nvr, value);
     FORWARD(c, backend.get_boolean(inner, vr, nvr, value), 1, 0);
 }
 
 API fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
 {
+    SERVE_GET(c, STRING, char *, vr, nvr, value);
     FORWARD(c, backend.get_string(inner, vr, nvr, value), 1, 0);
 }
 
