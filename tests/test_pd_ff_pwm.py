@@ -301,18 +301,18 @@ def test_pressure_mode_tracks_demands_with_their_rate_as_feedforward():
     regulator = controller.regulators[0]
     controller.step((2.0, 0.0), (2.0e5, 2.0e5), (2.0e5, 2.0e5))
     out = controller.step((2.0, 0.0), (2.0e5, 2.0e5), (2.2e5, 1.7e5))
-    assert out.duties[:2] == list(regulator.valve_duties(2.2, 2.0, (2.2 - 2.0) / 0.005))
+    assert out.duties[:2].tolist() == list(regulator.valve_duties(2.2, 2.0, (2.2 - 2.0) / 0.005))
     assert out.duties[0] == 1.0 and out.duties[2] == 0.0 and out.duties[3] > 0.0
     assert out.pressure_references == pytest.approx([2.2e5, 1.7e5], rel=1e-15)
-    assert out.joint_references == [0.0, 0.0]
+    assert out.joint_references.tolist() == [0.0, 0.0]
 
 
 def test_interpolate_is_numpy_interp_bit_for_bit():
-    """The regulator's per-sample interpolation in Python floats gives numpy.interp's bits:
-    inside segments, on the grid points, outside both ends."""
+    """The regulator's per-sample interpolation (compiled, one float at a time) gives
+    numpy.interp's bits: inside segments, on the grid points, outside both ends."""
     from fmus.pd_ff_pwm.pressure_regulator import SEED001_INLET_ALPHA, interpolate
-    xp = [0.0, *SEED001_INLET_ALPHA]
-    fp = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
+    xp = np.array([0.0, *SEED001_INLET_ALPHA])
+    fp = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0])
     rng = np.random.default_rng(7)
     points = np.concatenate([rng.uniform(-0.5, 3.5, 20000), xp, np.nextafter(xp, 10.0), np.nextafter(xp, -10.0)])
     ours = np.array([interpolate(float(x), xp, fp) for x in points])

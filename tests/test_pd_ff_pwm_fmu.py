@@ -47,8 +47,7 @@ def run_steps(slave, first, count, step_size=0.005, inputs=measurement):
 
 
 def core_outputs(core):
-    out = core.outputs
-    return out.duties + out.pressure_references + out.pressure_feedforwards + out.joint_references
+    return core.outputs.values.tolist()  # duties, pressure references, feed-forwards, joint references
 
 
 def test_model_description_declares_the_signals_in_si(controller_fmu):

@@ -17,12 +17,15 @@ inputs (``trajectory`` = "inputs"; rates and accelerations by backward differenc
 A per-muscle friction model (`friction_adaptation.MuscleFriction`: identified values, or
 adapted online with ``friction_adaptation``) adds its pressure and rate to P_ff when it has
 anything to add; otherwise nothing changes. Warnings (once each): a p_ref asked for above the
-supply, and a muscle that stalls below p_ref with its inlet open (`supply_monitor`).
+supply, and a muscle that stalls below p_ref with its inlet open (the supply watch of
+`cascade_kernel`: the rig's supply may be lower than the controller's ``supply_pressure``).
 ``mode = "pressure"`` bypasses the outer loop: the inner loops track pressure demands
 given as inputs (seed 001 Figs. 10-11), with their backward-difference rate as the rate
 feed-forward.
 
-Interface units are SI (rad, Pa gauge); ``parameter_set`` "tuned" (models.md D.3 case F)
+The per-sample arithmetic is compiled (`fmus.pd_ff_pwm.cascade_kernel`, one call per
+sample on preallocated arrays); this module checks the settings, builds the offline table
+and words the warnings. Interface units are SI (rad, Pa gauge); ``parameter_set`` "tuned" (models.md D.3 case F)
 or "paper" (seed 001 Sec. 4.2 as printed) gives the gains that are not set explicitly.
 """
 from __future__ import annotations
@@ -31,7 +34,10 @@ import math
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
+import numpy as np
+
 from fmus.common import spring_gear_kinematics as sgk
+from fmus.common.jit_cache import load_kernel
 from fmus.common.parameters import Parameter, resolve_parameters
 from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE, SUPPLY_PRESSURE_MAX, SUPPLY_PRESSURE_MIN
 from fmus.pd_ff_pwm.feedforward import MODEL_PARAMETERS, TORQUE_RATIOS, FeedforwardModel, FeedforwardTable
@@ -39,19 +45,18 @@ from fmus.pd_ff_pwm.friction_adaptation import (ADAPTATION_SWITCH, ESTIMATE_NAME
                                                 MuscleFriction)
 from fmus.pd_ff_pwm.pressure_regulator import (SEED001_DUTY_GRID, SEED001_EXHAUST_ALPHA, SEED001_INLET_ALPHA,
                                                PressureRegulator)
-from fmus.pd_ff_pwm.supply_monitor import SupplyMonitor
 from fmus.pd_ff_pwm.trajectory import SEED001_TRAJECTORY, CosineTrajectory, CsvTrajectory
 
 __all__ = ["CONTROLLER_PARAMETERS", "PARAMETER_SETS", "MODES", "TRAJECTORIES", "TEXT_SETTINGS",
            "SWITCH_SETTINGS", "MECHANISM_PREFIX", "PdFfPwmController", "CascadeOutputs"]
+
+_kernel = load_kernel("fmus.pd_ff_pwm.cascade_kernel")
 
 _INF = math.inf
 _DEG = math.pi / 180.0
 PASCAL_PER_BAR = 1e5
 MODES = ("cascade", "pressure")
 TRAJECTORIES = ("cosine", "csv", "inputs")
-#: PAM i contraction moves joint i by s_i (models.md D.1)
-JOINT_SIGNS = (-1.0, 1.0)
 #: controller and FMU names of the parameters of the controller's own arm model
 MECHANISM_PREFIX = "model_"
 
@@ -135,16 +140,28 @@ _REAL_NAMES = {p.name for p in CONTROLLER_PARAMETERS}
 class CascadeOutputs:
     """Controller outputs after a sample, SI (duties [-], pressures [Pa gauge], angles [rad]).
 
+    Each field is a float64 view of the controller's state (`values`: all ten in this
+    order), overwritten by the next sample: copy what must outlive it.
     ``joint_references`` are the reference angles at the *next* sample instant, the end
     of the interval over which the duties are applied, so that they pair with the
     angles measured then; ``pressure_references`` and ``pressure_feedforwards`` are the
     values this sample used (0 for the feed-forward and joint references in pressure mode).
     """
 
-    duties: list          # [pam1 inlet, pam1 exhaust, pam2 inlet, pam2 exhaust]
-    pressure_references: list
-    pressure_feedforwards: list
-    joint_references: list
+    values: np.ndarray                 # the ten below, in order
+    duties: np.ndarray                 # [pam1 inlet, pam1 exhaust, pam2 inlet, pam2 exhaust]
+    pressure_references: np.ndarray    # [pam1, pam2]
+    pressure_feedforwards: np.ndarray  # [pam1, pam2]
+    joint_references: np.ndarray       # [joint1, joint2]
+
+    @classmethod
+    def of(cls, store: np.ndarray) -> "CascadeOutputs":
+        """The views of the outputs in a kernel store."""
+        k = _kernel
+        return cls(store[k.OUTPUTS:k.OUTPUTS + k.OUTPUT_SIZE], store[k.DUTIES:k.DUTIES + 4],
+                   store[k.PRESSURE_REFERENCES:k.PRESSURE_REFERENCES + 2],
+                   store[k.PRESSURE_FEEDFORWARDS:k.PRESSURE_FEEDFORWARDS + 2],
+                   store[k.JOINT_REFERENCES:k.JOINT_REFERENCES + 2])
 
 
 def _text(name, value):
@@ -204,11 +221,6 @@ class PdFfPwmController:
         self.start_time = float(start_time)
         self._supply = values["supply_pressure"] / PASCAL_PER_BAR
         self._atmosphere = values["atmospheric_pressure"] / PASCAL_PER_BAR
-        self._kp = (values["joint1_kp"], values["joint2_kp"])
-        self._kd = (values["joint1_kd"], values["joint2_kd"])
-        self._kfeed = (values["joint1_kfeed"], values["joint2_kfeed"])
-        self._tau = values["derivative_filter_time"]
-        self._rate_feedforward = self.switches["pressure_rate_feedforward"]
         self.regulators = tuple(PressureRegulator(
             k_inner=values[f"pam{j}_k_inner"],
             duty_grid=[values[f"duty_grid_{i + 1}"] for i in range(len(SEED001_DUTY_GRID))],
@@ -246,49 +258,64 @@ class PdFfPwmController:
                                  "friction_adaptation) needs mode 'cascade' with trajectory 'cosine' or 'csv'")
             self.friction = MuscleFriction(friction_values, self.switches["friction_adaptation"], self.model,
                                            self.table)
-        self.supply_monitor = SupplyMonitor(self.sample_time, self._supply)
+        self._constants = self._kernel_constants(values)
+        self._table = np.zeros((1, _kernel.TABLE_COLUMNS))  # the kernel's table: one unused row without one
+        if self.table is not None:
+            table = self.table
+            self._table = np.array([table.pressures[0], table.pressures[1], table.pressure_rates[0],
+                                    table.pressure_rates[1], table.angles[0], table.angles[1]]).T.copy()
+        self._sample = _kernel.pressure_sample if self.mode == "pressure" else _kernel.cascade_sample
+        self._store = np.zeros(_kernel.STORE_SIZE)  # state and per-sample exchange of the kernel
+        #: the outputs of the last sample (views of the state, `CascadeOutputs`)
+        self.outputs = CascadeOutputs.of(self._store)
         self._warnings: list = []
         self.reset()
+
+    def _kernel_constants(self, values) -> np.ndarray:
+        """The controller's parameters and both regulators' in the layout of `cascade_kernel`."""
+        k = _kernel
+        size = self.regulators[0].vector.size
+        constants = np.zeros(k.CONTROLLER_CONSTANTS + 2 * size)
+        constants[k.SAMPLE_TIME] = self.sample_time
+        constants[k.FILTER_TIME] = values["derivative_filter_time"]
+        constants[k.SUPPLY] = self._supply
+        constants[k.ATMOSPHERE] = self._atmosphere
+        for j in (0, 1):
+            constants[k.KP + j] = values[f"joint{j + 1}_kp"]
+            constants[k.KD + j] = values[f"joint{j + 1}_kd"]
+            constants[k.KFEED + j] = values[f"joint{j + 1}_kfeed"]
+            constants[k.REGULATORS + j * size:k.REGULATORS + (j + 1) * size] = self.regulators[j].vector
+        constants[k.RATE_FEEDFORWARD] = self.switches["pressure_rate_feedforward"]
+        constants[k.ONLINE_FEEDFORWARD] = self.mode == "cascade" and self.table is None
+        constants[k.FRICTION] = self.friction is not None
+        constants[k.STALL_SAMPLES] = max(2, int(round(k.STALL_TIME / self.sample_time)))
+        constants[k.REGULATOR_SIZE] = size
+        return constants
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Back to sample 0: no error history, valves closed."""
-        self.sample_index = 0
-        self._previous_error = [0.0, 0.0]          # deg
-        self._error_rate = [0.0, 0.0]              # filtered, deg/s
-        self._previous_demand = [0.0, 0.0]         # rad (cascade, inputs) or bar (pressure mode)
-        self._older_demand = [0.0, 0.0]            # rad, one sample before that
-        self._previous_feedforward = [0.0, 0.0]    # bar, online feed-forward of the last sample
-        self._history = 0                          # samples seen (0, 1, 2+): which differences exist
-        self._warned_table_end = False
-        self._warned_unreachable = False
-        self._warned_supply = False
-        self.supply_monitor.reset()
+        self._store[:] = 0.0
         if self.friction is not None:
             self.friction.reset()
-        self.outputs = CascadeOutputs([0.0] * 4, [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
-        self._set_initial_outputs()
-
-    def _set_initial_outputs(self) -> None:
         if self.table is not None:
+            store, k = self._store, _kernel
             friction = self.friction.feedforward(0)[0] if self.friction is not None else (0.0, 0.0)
             for j in range(2):
                 feedforward = self.table.pressures[j][0] + friction[j]
-                self.outputs.pressure_feedforwards[j] = feedforward * PASCAL_PER_BAR
-                self.outputs.pressure_references[j] = self._clip(self._kfeed[j] * feedforward) * PASCAL_PER_BAR
-                self.outputs.joint_references[j] = self.table.angles[j][0]
+                store[k.PRESSURE_FEEDFORWARDS + j] = feedforward * PASCAL_PER_BAR
+                store[k.PRESSURE_REFERENCES + j] = self._clip(self._constants[k.KFEED + j] * feedforward) \
+                    * PASCAL_PER_BAR
+                store[k.JOINT_REFERENCES + j] = self.table.angles[j][0]
 
-    _STATE_LISTS = ("_previous_error", "_error_rate", "_previous_demand", "_older_demand", "_previous_feedforward")
+    @property
+    def sample_index(self) -> int:
+        """k of the next sample."""
+        return int(self._store[_kernel.SAMPLE_INDEX])
 
     def get_state(self) -> list:
         """Every internal value as a flat list of floats (restored by `set_state`)."""
-        state = [float(self.sample_index), float(self._history), float(self._warned_table_end),
-                 float(self._warned_unreachable), float(self._warned_supply)]
-        for name in self._STATE_LISTS:
-            state.extend(getattr(self, name))
-        out = self.outputs
-        state.extend(out.duties + out.pressure_references + out.pressure_feedforwards + out.joint_references)
-        state.extend(self.supply_monitor.get_state())
+        state = self._store[:_kernel.STATE_SIZE].tolist()
         if self.friction is not None:
             state.extend(self.friction.get_state())
         return state
@@ -297,44 +324,22 @@ class PdFfPwmController:
         """Restore a state from `get_state`."""
         state = [float(v) for v in state]
         friction_size = self.friction.state_size if self.friction is not None else 0
-        expected = 5 + 2 * len(self._STATE_LISTS) + 10 + SupplyMonitor.STATE_SIZE + friction_size
+        expected = _kernel.STATE_SIZE + friction_size
         if len(state) != expected or not all(math.isfinite(v) for v in state):
             raise ValueError(f"controller state must be {expected} finite numbers, got {len(state)}")
-        self.sample_index = int(state[0])
-        self._history = int(state[1])
-        self._warned_table_end = bool(state[2])
-        self._warned_unreachable = bool(state[3])
-        self._warned_supply = bool(state[4])
-        position = 5
-        for name in self._STATE_LISTS:
-            setattr(self, name, state[position:position + 2])
-            position += 2
-        values = state[position:position + 10]
-        self.outputs = CascadeOutputs(values[0:4], values[4:6], values[6:8], values[8:10])
-        position += 10
-        self.supply_monitor.set_state(state[position:position + SupplyMonitor.STATE_SIZE])
+        self._store[:_kernel.STATE_SIZE] = state[:_kernel.STATE_SIZE]
         if self.friction is not None:
-            self.friction.set_state(state[position + SupplyMonitor.STATE_SIZE:])
+            self.friction.set_state(state[_kernel.STATE_SIZE:])
 
     def snapshot(self) -> tuple:
         """The state `step` changes, cheaply copied (for going back after a refused step;
         `get_state` is the complete, serialisable form)."""
-        out, monitor = self.outputs, self.supply_monitor
-        return (self.sample_index, self._history, self._warned_table_end, self._warned_unreachable,
-                self._warned_supply, self._previous_error[:], self._error_rate[:], self._previous_demand[:],
-                self._older_demand[:], self._previous_feedforward[:], out.duties[:], out.pressure_references[:],
-                out.pressure_feedforwards[:], out.joint_references[:], monitor.warned, monitor.streak[:],
-                monitor.streak_start[:], self.friction.get_state() if self.friction is not None else None)
+        return self._store.copy(), self.friction.get_state() if self.friction is not None else None
 
     def restore_snapshot(self, snapshot: tuple) -> None:
         """Go back to a `snapshot`."""
-        (self.sample_index, self._history, self._warned_table_end, self._warned_unreachable, self._warned_supply,
-         self._previous_error, self._error_rate, self._previous_demand, self._older_demand,
-         self._previous_feedforward, duties, references, feedforwards, joint_references, warned, streak,
-         streak_start, friction) = snapshot
-        self.outputs = CascadeOutputs(duties, references, feedforwards, joint_references)
-        monitor = self.supply_monitor
-        monitor.warned, monitor.streak, monitor.streak_start = warned, streak, streak_start
+        store, friction = snapshot
+        self._store[:] = store
         if friction is not None:
             self.friction.set_state(friction)
 
@@ -360,7 +365,7 @@ class PdFfPwmController:
 
     def next_sample_index(self) -> int:
         """k of the next sample (the one `step` runs)."""
-        return self.sample_index
+        return int(self._store[_kernel.SAMPLE_INDEX])
 
     def sample_instant(self, index: int) -> float:
         """t_k of sample `index` [s]."""
@@ -368,7 +373,7 @@ class PdFfPwmController:
 
     # ------------------------------------------------------------------ one sample
     def _clip(self, pressure: float) -> float:
-        return min(max(pressure, 0.0), self._supply)
+        return _kernel.clip_pressure(pressure, self._supply)
 
     def step(self, joint_angles: Sequence[float], pam_pressures: Sequence[float],
              demands: Sequence[float] = (0.0, 0.0)) -> CascadeOutputs:
@@ -384,6 +389,11 @@ class PdFfPwmController:
             ``trajectory = "inputs"``: the joint reference angles [rad]; pressure mode: the
             pressure demands [Pa gauge]; ignored otherwise.
 
+        Returns
+        -------
+        CascadeOutputs
+            `outputs`, updated.
+
         Raises
         ------
         ValueError
@@ -392,129 +402,100 @@ class PdFfPwmController:
         theta1, theta2 = joint_angles
         p1, p2 = pam_pressures
         demand1, demand2 = demands
-        isfinite = math.isfinite
-        if not (isfinite(theta1) and isfinite(theta2) and isfinite(p1) and isfinite(p2) and isfinite(demand1)
-                and isfinite(demand2)):
-            for name, value in (("joint1_angle", theta1), ("joint2_angle", theta2), ("pam1_pressure", p1),
-                                ("pam2_pressure", p2), ("demand 1", demand1), ("demand 2", demand2)):
-                if not isfinite(value):
-                    raise ValueError(f"{name} is not finite ({value!r})")
-        measured = (p1 / PASCAL_PER_BAR, p2 / PASCAL_PER_BAR)
-        vacuum = -self._atmosphere
-        if measured[0] <= vacuum or measured[1] <= vacuum:
-            j = 0 if measured[0] <= vacuum else 1
-            raise ValueError(f"pam{j + 1}_pressure = {pam_pressures[j]!r} Pa gauge is at or below vacuum")
-        out = self.outputs
-        if self.mode == "pressure":
-            self._pressure_sample(measured, demands)
-        else:
-            self._cascade_sample((theta1, theta2), measured, demands)
-        self._history = min(self._history + 1, 2)
-        self.sample_index += 1
-        return out
+        return self.sample(theta1, theta2, p1, p2, demand1, demand2)
 
-    def _pressure_sample(self, measured, demands) -> None:
-        out = self.outputs
-        for j in range(2):
-            reference = self._clip(demands[j] / PASCAL_PER_BAR)
-            rate = 0.0
-            if self._rate_feedforward and self._history:
-                rate = (reference - self._previous_demand[j]) / self.sample_time
-            self._previous_demand[j] = reference
-            out.duties[2 * j], out.duties[2 * j + 1] = self.regulators[j].valve_duties(reference, measured[j], rate)
-            self._watch_supply(j, reference, measured[j])
-            out.pressure_references[j] = reference * PASCAL_PER_BAR
-            out.pressure_feedforwards[j] = 0.0
-            out.joint_references[j] = 0.0
+    def sample(self, theta1: float, theta2: float, p1: float, p2: float, demand1: float = 0.0,
+               demand2: float = 0.0) -> CascadeOutputs:
+        """`step` with the inputs one by one: angles [rad], pressures [Pa g], demands."""
+        if self.friction is not None:
+            self._add_friction(theta1, theta2, p1, p2, demand1, demand2)
+        elif self._constants[_kernel.ONLINE_FEEDFORWARD]:
+            self._online_feedforward(theta1, theta2, p1, p2, demand1, demand2)
+        events = self._sample(self._constants, self._table, self._store, theta1, theta2, p1, p2, demand1, demand2)
+        if events:
+            self._report(events, (theta1, theta2, p1, p2, demand1, demand2))
+        return self.outputs
 
-    def _cascade_sample(self, angles, measured, demands) -> None:
-        out = self.outputs
-        if self.table is not None:
-            feedforward, feedforward_rate, reference, next_reference = self._table_values()
-            if self.friction is not None:
-                self.friction.observe(angles, measured)
-                friction, friction_rate = self.friction.feedforward(self.sample_index)
-                feedforward = [feedforward[j] + friction[j] for j in range(2)]
-                feedforward_rate = [feedforward_rate[j] + friction_rate[j] for j in range(2)]
-        else:
-            feedforward, feedforward_rate, reference = self._online_values(demands)
-            next_reference = reference
-        first = self._history == 0
-        tau, ts, supply = self._tau, self.sample_time, self._supply
-        previous_error, error_rates = self._previous_error, self._error_rate
-        kp, kd, kfeed, rate_feedforward = self._kp, self._kd, self._kfeed, self._rate_feedforward
-        duties = out.duties
-        for j in (0, 1):
-            error = (reference[j] - angles[j]) / _DEG
-            if first:
-                error_rate = 0.0
-            else:  # backward difference through tau_d e' + e' = de/dt, backward Euler
-                error_rate = (tau * error_rates[j] + (error - previous_error[j])) / (tau + ts)
-            previous_error[j] = error
-            error_rates[j] = error_rate
-            correction = kp[j] * error + kd[j] * error_rate
-            demand = kfeed[j] * feedforward[j] + JOINT_SIGNS[j] * correction
-            if demand > supply and not self._warned_supply:
-                self._warned_supply = True
-                self._warnings.append(f"t = {self.sample_instant(self.sample_index):.4f} s: PAM {j + 1} asks for "
-                                      f"p_ref = {demand:.3f} bar g, above the supply of {supply:g} bar g; "
-                                      "clipped to the supply (reported once)")
-            pressure_reference = min(max(demand, 0.0), supply)  # `_clip`
-            rate = kfeed[j] * feedforward_rate[j] if rate_feedforward else 0.0
-            duties[2 * j], duties[2 * j + 1] = self.regulators[j].valve_duties(pressure_reference, measured[j], rate)
-            self._watch_supply(j, pressure_reference, measured[j])
-            out.pressure_references[j] = pressure_reference * PASCAL_PER_BAR
-            out.pressure_feedforwards[j] = feedforward[j] * PASCAL_PER_BAR
-            out.joint_references[j] = next_reference[j]
+    def _check_inputs(self, *inputs) -> None:
+        """Raise the ValueError of `_report` if the kernel would refuse `inputs`."""
+        fault = _kernel.input_fault(self._constants, *inputs)
+        if fault:
+            self._report(-fault, inputs)
 
-    def _watch_supply(self, j, reference, measured) -> None:
-        warning = self.supply_monitor.observe(j, reference, measured, self.outputs.duties[2 * j])
-        if warning is not None:
-            self._warnings.append(f"t = {self.sample_instant(self.sample_index):.4f} s: {warning}")
+    def _report(self, events: int, inputs) -> None:
+        """Word what a kernel sample reported: raise for a refused input, else queue its warnings."""
+        k = _kernel
+        if events < 0:
+            fault = -events
+            if fault >= k.VACUUM_FAULT:
+                pam = fault - k.VACUUM_FAULT
+                raise ValueError(f"pam{pam + 1}_pressure = {inputs[2 + pam]!r} Pa gauge is at or below vacuum")
+            raise ValueError(f"{k.INPUT_NAMES[fault - 1]} is not finite ({inputs[fault - 1]!r})")
+        store, index = self._store, self.sample_index - 1  # the sample that just ran
+        t = self.sample_instant(index)
+        if events & k.TABLE_END:
+            last = len(self.table) - 1
+            self._warnings.append(f"t = {t:.4f} s is past the end of the feed-forward table "
+                                  f"({self.sample_instant(last):.4f} s): reference and feed-forward hold "
+                                  "their last values")
+        for pam in (0, 1):
+            if events & (k.SUPPLY_WARNING << pam):
+                self._warnings.append(f"t = {t:.4f} s: PAM {pam + 1} asks for p_ref = "
+                                      f"{store[k.REPORT_SUPPLY_DEMAND]:.3f} bar g, above the supply of "
+                                      f"{self._supply:g} bar g; clipped to the supply (reported once)")
+            if events & (k.STALL_WARNING << pam):
+                self._warnings.append(
+                    f"t = {t:.4f} s: PAM {pam + 1} stalls at {store[k.REPORT_STALL_MEASURED]:.3f} bar g below "
+                    f"p_ref = {store[k.REPORT_STALL_REFERENCE]:.3f} bar g with its inlet open for "
+                    f"{k.STALL_TIME:g} s: the supply seems to give less than the {self._supply:g} bar g the "
+                    "controller assumes (parameter supply_pressure; reported once)")
 
-    def _table_values(self):
-        table = self.table
-        last = len(table) - 1
-        k = self.sample_index
-        if k > last:
-            if not self._warned_table_end:
-                self._warned_table_end = True
-                self._warnings.append(f"t = {self.sample_instant(k):.4f} s is past the end of the feed-forward "
-                                      f"table ({self.sample_instant(last):.4f} s): reference and feed-forward hold "
-                                      "their last values")
-            k = last
-            rates = (0.0, 0.0)
-        else:
-            rates = (table.pressure_rates[0][k], table.pressure_rates[1][k])
-        following = min(k + 1, last)
-        return ((table.pressures[0][k], table.pressures[1][k]), rates,
-                (table.angles[0][k], table.angles[1][k]), (table.angles[0][following], table.angles[1][following]))
+    def _add_friction(self, *inputs) -> None:
+        """The friction model's sample: it observes the measurements, then gives the pressure
+        and rate the kernel adds to the table's feed-forward."""
+        self._check_inputs(*inputs)
+        theta1, theta2, p1, p2 = inputs[:4]
+        self.friction.observe((theta1, theta2), (p1 / PASCAL_PER_BAR, p2 / PASCAL_PER_BAR))
+        pressures, rates = self.friction.feedforward(self.sample_index)
+        store, k = self._store, _kernel
+        store[k.EXTRA_FEEDFORWARD:k.EXTRA_FEEDFORWARD + 2] = pressures
+        store[k.EXTRA_FEEDFORWARD_RATE:k.EXTRA_FEEDFORWARD_RATE + 2] = rates
 
-    def _online_values(self, demands):
+    def _online_feedforward(self, *inputs) -> None:
+        """Feed-forward from the reference inputs (trajectory "inputs"): rates and accelerations
+        by backward differences, the model's inverse dynamics, its rate by a backward
+        difference; given to the kernel in the store."""
+        self._check_inputs(*inputs)
+        demands = inputs[4:6]
+        store, k = self._store, _kernel
         ts = self.sample_time
-        history = self._history
+        history = int(store[k.HISTORY])
+        previous_demand = store[k.PREVIOUS_DEMAND:k.PREVIOUS_DEMAND + 2].tolist()
+        older_demand = store[k.OLDER_DEMAND:k.OLDER_DEMAND + 2].tolist()
+        previous_feedforward = store[k.PREVIOUS_FEEDFORWARD:k.PREVIOUS_FEEDFORWARD + 2].tolist()
         rates, accelerations = [0.0, 0.0], [0.0, 0.0]
         for j in range(2):
             if history >= 1:
-                rates[j] = (demands[j] - self._previous_demand[j]) / ts
+                rates[j] = (demands[j] - previous_demand[j]) / ts
             if history >= 2:
-                accelerations[j] = (demands[j] - 2.0 * self._previous_demand[j] + self._older_demand[j]) / (ts * ts)
+                accelerations[j] = (demands[j] - 2.0 * previous_demand[j] + older_demand[j]) / (ts * ts)
         p1, p2, eps1, eps2, f1, f2 = self.model.pressures(demands, rates, accelerations)
         feedforward = [p1, p2]
         for j, (pressure, eps, force) in enumerate(((p1, eps1, f1), (p2, eps2, f2))):
             problem = self.model.problem(j + 1, pressure, eps, force)
             if problem is not None:
-                if not self._warned_unreachable:
-                    self._warned_unreachable = True
-                    self._warnings.append(f"reference input unreachable at t = {self.sample_instant(self.sample_index):.4f}"
-                                          f" s, joint {j + 1}: {problem}; feed-forward clipped to [0, supply] "
-                                          "(reported once)")
+                if not store[k.WARNED_UNREACHABLE]:
+                    store[k.WARNED_UNREACHABLE] = 1.0
+                    self._warnings.append(f"reference input unreachable at t = "
+                                          f"{self.sample_instant(self.sample_index):.4f} s, joint {j + 1}: "
+                                          f"{problem}; feed-forward clipped to [0, supply] (reported once)")
                 feedforward[j] = self._clip(pressure)
         feedforward_rate = [0.0, 0.0]
         for j in range(2):
             if history >= 1:
-                feedforward_rate[j] = (feedforward[j] - self._previous_feedforward[j]) / ts
-            self._older_demand[j] = self._previous_demand[j]
-            self._previous_demand[j] = demands[j]
-            self._previous_feedforward[j] = feedforward[j]
-        return feedforward, feedforward_rate, tuple(demands)
+                feedforward_rate[j] = (feedforward[j] - previous_feedforward[j]) / ts
+        store[k.OLDER_DEMAND:k.OLDER_DEMAND + 2] = previous_demand
+        store[k.PREVIOUS_DEMAND:k.PREVIOUS_DEMAND + 2] = demands
+        store[k.PREVIOUS_FEEDFORWARD:k.PREVIOUS_FEEDFORWARD + 2] = feedforward
+        store[k.EXTRA_FEEDFORWARD:k.EXTRA_FEEDFORWARD + 2] = feedforward
+        store[k.EXTRA_FEEDFORWARD_RATE:k.EXTRA_FEEDFORWARD_RATE + 2] = feedforward_rate

@@ -102,17 +102,12 @@ class PdFfPwmController(PamFmuBase):
             demand_names = _DEMANDS["inputs"]
         else:
             demand_names = ()
-        # bound once: the inputs the step reads, and the sample the clock runs with them held
+        # bound once: the inputs the step reads, the sample the clock runs with them held, the outputs
         self._input_names = _MEASUREMENTS + demand_names
         self._read_inputs = attrgetter(*self._input_names)
         self._held = (0.0,) * len(self._input_names)
-        no_demand = (0.0, 0.0)
-
-        def sample():
-            held = self._held
-            core.step(held[0:2], held[2:4], held[4:6] if demand_names else no_demand)
-
-        self._sample = sample
+        self._output_values = core.outputs.values  # a view the core's samples overwrite
+        self._sample = lambda: core.sample(*self._held)  # the demands default to 0 when unused
         self._publish(estimates=True)
 
     def step(self, current_time, step_size):
@@ -139,11 +134,10 @@ class PdFfPwmController(PamFmuBase):
         self.pam1_inlet_duty = self.pam1_exhaust_duty = self.pam2_inlet_duty = self.pam2_exhaust_duty = 0.0
 
     def _publish(self, estimates=False):
-        out = self.core.outputs
-        self.pam1_inlet_duty, self.pam1_exhaust_duty, self.pam2_inlet_duty, self.pam2_exhaust_duty = out.duties
-        self.pam1_pressure_reference, self.pam2_pressure_reference = out.pressure_references
-        self.pam1_pressure_feedforward, self.pam2_pressure_feedforward = out.pressure_feedforwards
-        self.joint1_reference, self.joint2_reference = out.joint_references
+        (self.pam1_inlet_duty, self.pam1_exhaust_duty, self.pam2_inlet_duty, self.pam2_exhaust_duty,
+         self.pam1_pressure_reference, self.pam2_pressure_reference,
+         self.pam1_pressure_feedforward, self.pam2_pressure_feedforward,
+         self.joint1_reference, self.joint2_reference) = self._output_values.tolist()  # `CascadeOutputs` order
         if estimates or self.core.friction is not None:  # constant without the friction model
             self.__dict__.update(zip(_ESTIMATES, self.core.friction_estimates))  # FRICTION_PARAMETERS order
 

@@ -13,14 +13,25 @@ with, inflating, ``p_up = p_supply,abs`` and ``p_r = p_abs / p_supply,abs``; def
 (piecewise linear, through alpha(0) = 0). The regulator inverts it: from a required
 rate ``P_req`` it finds alpha_req and the duty u of that alpha, then applies the valve
 dead time (31) and the tolerance band (32) and selects one valve (never both).
+
+The formulas are compiled (`fmus.pd_ff_pwm.cascade_kernel`, which the cascade's sample
+calls directly); `PressureRegulator` checks the parameters and holds them as the kernel's
+regulator vector.
 """
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
 from typing import Sequence
 
-__all__ = ["SEED001_DUTY_GRID", "SEED001_INLET_ALPHA", "SEED001_EXHAUST_ALPHA", "PressureRegulator"]
+import numpy as np
+
+from fmus.common.jit_cache import load_kernel
+
+__all__ = ["SEED001_DUTY_GRID", "SEED001_INLET_ALPHA", "SEED001_EXHAUST_ALPHA", "PressureRegulator", "interpolate"]
+
+_kernel = load_kernel("fmus.pd_ff_pwm.cascade_kernel")
+#: ``numpy.interp`` for one float, bit for bit, on float64 arrays (the regulator's table lookup)
+interpolate = _kernel.interpolate
 
 #: seed 001 duty grid of the alpha tables, |u| = 0.1 ... 1 (models.md D.2)
 SEED001_DUTY_GRID = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
@@ -28,31 +39,6 @@ SEED001_DUTY_GRID = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 SEED001_INLET_ALPHA = (0.2, 0.4, 0.7, 1.1, 1.3, 1.5, 2.0, 2.2, 2.5, 2.8)
 #: seed 001 alpha of the exhaust valve for u = -0.1 ... -1 [1/s]
 SEED001_EXHAUST_ALPHA = (-0.3, -0.5, -0.9, -1.4, -1.7, -1.9, -2.6, -2.9, -3.2, -3.6)
-
-
-def interpolate(x: float, xp: Sequence[float], fp: Sequence[float]) -> float:
-    """``numpy.interp(x, xp, fp)`` for one float `x`, in Python floats, bit for bit.
-
-    `xp` strictly increasing; below ``xp[0]`` gives ``fp[0]``, from ``xp[-1]`` on
-    ``fp[-1]``; inside, the segment's slope times the offset plus its start value, the
-    same operations in the same order as numpy (no call into numpy per sample).
-    """
-    if x != x:
-        return x
-    if x < xp[0]:
-        return fp[0]
-    if x >= xp[-1]:
-        return fp[-1]
-    j = bisect_right(xp, x) - 1
-    if xp[j] == x:
-        return fp[j]
-    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
-    value = slope * (x - xp[j]) + fp[j]
-    if value != value:  # numpy's fallback for a non-finite slope
-        value = slope * (x - xp[j + 1]) + fp[j + 1]
-        if value != value and fp[j] == fp[j + 1]:
-            value = fp[j]
-    return value
 
 
 def _check_table(name: str, values: Sequence[float], sign: float) -> list:
@@ -123,27 +109,21 @@ class PressureRegulator:
             if len(table) != len(grid):
                 raise ValueError(f"parameter {name!r} needs {len(grid)} entries (one per duty of "
                                  f"'duty_grid'), got {len(table)}")
-        self.k_inner = float(k_inner)
-        self.inlet_beta = float(inlet_beta)
-        self.exhaust_beta = float(exhaust_beta)
-        self.supply_pressure = float(supply_pressure)
-        self.atmospheric_pressure = float(atmospheric_pressure)
-        self.supply_absolute = self.supply_pressure + self.atmospheric_pressure
-        self.minimum_duty = float(valve_dead_time) / float(pwm_period)
-        self.tolerance_band = float(tolerance_band)
-        # tables through the origin, as magnitudes: |u| = [0, grid], |alpha| = [0, table]
-        self._duty = [0.0] + grid
-        self._inlet = [0.0] + inlet
-        self._exhaust = [0.0] + exhaust
+        k = _kernel
+        n = len(grid) + 1  # the tables through the origin, as magnitudes: |u| = [0, grid], |alpha| = [0, table]
+        #: the regulator's parameters in the kernel's layout (`cascade_kernel.R_*`)
+        self.vector = vector = np.empty(k.R_TABLES + 3 * n)
+        vector[k.R_K_INNER] = k_inner
+        vector[k.R_ATMOSPHERE] = atmospheric_pressure
+        vector[k.R_SUPPLY_ABSOLUTE] = float(supply_pressure) + float(atmospheric_pressure)
+        vector[k.R_INLET_BETA] = inlet_beta
+        vector[k.R_EXHAUST_BETA] = exhaust_beta
+        vector[k.R_MINIMUM_DUTY] = float(valve_dead_time) / float(pwm_period)
+        vector[k.R_TOLERANCE_BAND] = tolerance_band
+        vector[k.R_TABLE_SIZE] = n
+        vector[k.R_TABLES:] = [0.0, *grid, 0.0, *inlet, 0.0, *exhaust]
 
     # ------------------------------------------------------------------ eq. (30)
-    def _upstream(self, inflating: bool, pressure: float):
-        """(p_up [bar a], exp(-beta p_r)) of eq. (30) at gauge pressure `pressure` [bar]."""
-        absolute = pressure + self.atmospheric_pressure
-        if inflating:
-            return self.supply_absolute, math.exp(-self.inlet_beta * absolute / self.supply_absolute)
-        return absolute, math.exp(-self.exhaust_beta * self.atmospheric_pressure / absolute)
-
     def pressure_rate(self, duty: float, pressure: float) -> float:
         """Pressure rate the valve model predicts at `duty`, eq. (30) [bar/s].
 
@@ -156,11 +136,7 @@ class PressureRegulator:
         """
         if not -1.0 <= duty <= 1.0:
             raise ValueError(f"duty must lie in [-1, 1], got {duty!r}")
-        inflating = duty >= 0.0
-        table = self._inlet if inflating else self._exhaust
-        alpha = interpolate(abs(duty), self._duty, table)
-        upstream, decay = self._upstream(inflating, pressure)
-        return (alpha if inflating else -alpha) * upstream * decay
+        return _kernel.pressure_rate(self.vector, float(duty), float(pressure))
 
     def duty_for_rate(self, rate: float, pressure: float) -> float:
         """Inverse of eq. (30): the duty u whose predicted rate is `rate`, clipped to |u| <= 1.
@@ -177,21 +153,9 @@ class PressureRegulator:
         float
             u in [-1, 1], before the dead-time rule (31) [-].
         """
-        inflating = rate >= 0.0
-        upstream, decay = self._upstream(inflating, pressure)
-        alpha_required = abs(rate) / (upstream * decay)
-        table = self._inlet if inflating else self._exhaust
-        if alpha_required >= table[-1]:
-            magnitude = self._duty[-1]
-        else:
-            magnitude = interpolate(alpha_required, table, self._duty)
-        return magnitude if inflating else -magnitude
+        return _kernel.duty_for_rate(self.vector, float(rate), float(pressure))
 
     # ------------------------------------------------------------------ eqs. (28), (31), (32)
-    def required_rate(self, reference: float, pressure: float, reference_rate: float) -> float:
-        """P_req = reference_rate + k_inner (p_ref - p) [bar/s] (eq. 28 plus the rate feed-forward)."""
-        return reference_rate + self.k_inner * (reference - pressure)
-
     def valve_duties(self, reference: float, pressure: float, reference_rate: float):
         """Inlet and exhaust duties for one sample (eqs. 28-32).
 
@@ -210,27 +174,4 @@ class PressureRegulator:
             (inlet duty, exhaust duty), each in [0, 1], at most one nonzero; a nonzero
             duty is at least td/T; both zero while |p_ref - p| <= delta.
         """
-        if abs(reference - pressure) <= self.tolerance_band:  # eq. (32)
-            return 0.0, 0.0
-        # `required_rate`, `duty_for_rate` and `_upstream` inlined: the same operations, once per sample
-        rate = reference_rate + self.k_inner * (reference - pressure)
-        inflating = rate >= 0.0
-        absolute = pressure + self.atmospheric_pressure
-        if inflating:
-            upstream, decay = self.supply_absolute, math.exp(-self.inlet_beta * absolute / self.supply_absolute)
-            table = self._inlet
-        else:
-            upstream, decay = absolute, math.exp(-self.exhaust_beta * self.atmospheric_pressure / absolute)
-            table = self._exhaust
-        alpha_required = abs(rate) / (upstream * decay)
-        if alpha_required >= table[-1]:
-            magnitude = self._duty[-1]
-        else:
-            magnitude = interpolate(alpha_required, table, self._duty)
-        duty = magnitude if inflating else -magnitude
-        magnitude = abs(duty)
-        if magnitude == 0.0:
-            return 0.0, 0.0
-        magnitude = min(1.0, max(magnitude, self.minimum_duty))  # eq. (31)
-        return (magnitude, 0.0) if duty > 0.0 else (0.0, magnitude)
-
+        return _kernel.valve_duties(self.vector, float(reference), float(pressure), float(reference_rate))
