@@ -258,6 +258,12 @@ class PdFfPwmController:
                                  "friction_adaptation) needs mode 'cascade' with trajectory 'cosine' or 'csv'")
             self.friction = MuscleFriction(friction_values, self.switches["friction_adaptation"], self.model,
                                            self.table)
+        #: the Python part of a sample that gives the kernel feed-forward terms, or None
+        self._python_feedforward = None
+        if self.friction is not None:
+            self._python_feedforward = self._add_friction
+        elif self.mode == "cascade" and self.table is None:
+            self._python_feedforward = self._online_feedforward
         self._constants = self._kernel_constants(values)
         self._table = np.zeros((1, _kernel.TABLE_COLUMNS))  # the kernel's table: one unused row without one
         if self.table is not None:
@@ -286,8 +292,8 @@ class PdFfPwmController:
             constants[k.KFEED + j] = values[f"joint{j + 1}_kfeed"]
             constants[k.REGULATORS + j * size:k.REGULATORS + (j + 1) * size] = self.regulators[j].vector
         constants[k.RATE_FEEDFORWARD] = self.switches["pressure_rate_feedforward"]
-        constants[k.ONLINE_FEEDFORWARD] = self.mode == "cascade" and self.table is None
-        constants[k.FRICTION] = self.friction is not None
+        constants[k.ONLINE_FEEDFORWARD] = self._python_feedforward == self._online_feedforward
+        constants[k.FRICTION] = self._python_feedforward == self._add_friction
         constants[k.STALL_SAMPLES] = max(2, int(round(k.STALL_TIME / self.sample_time)))
         constants[k.REGULATOR_SIZE] = size
         return constants
@@ -307,11 +313,6 @@ class PdFfPwmController:
                 store[k.PRESSURE_REFERENCES + j] = self._clip(self._constants[k.KFEED + j] * feedforward) \
                     * PASCAL_PER_BAR
                 store[k.JOINT_REFERENCES + j] = self.table.angles[j][0]
-
-    @property
-    def sample_index(self) -> int:
-        """k of the next sample."""
-        return int(self._store[_kernel.SAMPLE_INDEX])
 
     def get_state(self) -> list:
         """Every internal value as a flat list of floats (restored by `set_state`)."""
@@ -407,10 +408,8 @@ class PdFfPwmController:
     def sample(self, theta1: float, theta2: float, p1: float, p2: float, demand1: float = 0.0,
                demand2: float = 0.0) -> CascadeOutputs:
         """`step` with the inputs one by one: angles [rad], pressures [Pa g], demands."""
-        if self.friction is not None:
-            self._add_friction(theta1, theta2, p1, p2, demand1, demand2)
-        elif self._constants[_kernel.ONLINE_FEEDFORWARD]:
-            self._online_feedforward(theta1, theta2, p1, p2, demand1, demand2)
+        if self._python_feedforward is not None:
+            self._python_feedforward(theta1, theta2, p1, p2, demand1, demand2)
         events = self._sample(self._constants, self._table, self._store, theta1, theta2, p1, p2, demand1, demand2)
         if events:
             self._report(events, (theta1, theta2, p1, p2, demand1, demand2))
@@ -431,7 +430,7 @@ class PdFfPwmController:
                 pam = fault - k.VACUUM_FAULT
                 raise ValueError(f"pam{pam + 1}_pressure = {inputs[2 + pam]!r} Pa gauge is at or below vacuum")
             raise ValueError(f"{k.INPUT_NAMES[fault - 1]} is not finite ({inputs[fault - 1]!r})")
-        store, index = self._store, self.sample_index - 1  # the sample that just ran
+        store, index = self._store, self.next_sample_index() - 1  # the sample that just ran
         t = self.sample_instant(index)
         if events & k.TABLE_END:
             last = len(self.table) - 1
@@ -456,7 +455,7 @@ class PdFfPwmController:
         self._check_inputs(*inputs)
         theta1, theta2, p1, p2 = inputs[:4]
         self.friction.observe((theta1, theta2), (p1 / PASCAL_PER_BAR, p2 / PASCAL_PER_BAR))
-        pressures, rates = self.friction.feedforward(self.sample_index)
+        pressures, rates = self.friction.feedforward(self.next_sample_index())
         store, k = self._store, _kernel
         store[k.EXTRA_FEEDFORWARD:k.EXTRA_FEEDFORWARD + 2] = pressures
         store[k.EXTRA_FEEDFORWARD_RATE:k.EXTRA_FEEDFORWARD_RATE + 2] = rates
@@ -487,7 +486,7 @@ class PdFfPwmController:
                 if not store[k.WARNED_UNREACHABLE]:
                     store[k.WARNED_UNREACHABLE] = 1.0
                     self._warnings.append(f"reference input unreachable at t = "
-                                          f"{self.sample_instant(self.sample_index):.4f} s, joint {j + 1}: "
+                                          f"{self.sample_instant(self.next_sample_index()):.4f} s, joint {j + 1}: "
                                           f"{problem}; feed-forward clipped to [0, supply] (reported once)")
                 feedforward[j] = self._clip(pressure)
         feedforward_rate = [0.0, 0.0]

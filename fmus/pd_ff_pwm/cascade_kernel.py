@@ -119,6 +119,9 @@ STALL_WARNING = 8        # a muscle stalls below p_ref with its inlet open (<< p
 #: input_fault codes 1..6 name these inputs (not finite); 7, 8: PAM 1, 2 at or below vacuum
 INPUT_NAMES = ("joint1_angle", "joint2_angle", "pam1_pressure", "pam2_pressure", "demand 1", "demand 2")
 VACUUM_FAULT = 7
+# The entry points are compiled for float64 inputs and arrays (signatures given, so ints,
+# bools and other floats convert on the call, as Python's arithmetic would take them)
+INPUTS = ", ".join(["float64"] * len(INPUT_NAMES))
 
 
 @register_jitable
@@ -133,14 +136,14 @@ def python_min(a, b):
     return b if b < a else a
 
 
-@njit(cache=True)
+@njit("float64(float64, float64)", cache=True)
 def clip_pressure(pressure, supply):
     """`pressure` clipped to [0, supply] [bar]."""
     return python_min(python_max(pressure, 0.0), supply)
 
 
 # ---------------------------------------------------------------- valve model, eqs. (28)-(32)
-@njit(cache=True)
+@njit("float64(float64, float64[:], float64[:])", cache=True)
 def interpolate(x, xp, fp):
     """``numpy.interp(x, xp, fp)`` for one float `x`, bit for bit (`xp` strictly increasing).
 
@@ -191,7 +194,7 @@ def _upstream(regulator, inflating, pressure):
     return absolute, math.exp(-regulator[R_EXHAUST_BETA] * regulator[R_ATMOSPHERE] / absolute)
 
 
-@njit(cache=True)
+@njit("float64(float64[:], float64, float64)", cache=True)
 def pressure_rate(regulator, duty, pressure):
     """Pressure rate eq. (30) predicts at duty u in [-1, 1] (> 0 inlet) and gauge `pressure` [bar/s]."""
     duties, inlet, exhaust = _tables(regulator)
@@ -201,7 +204,7 @@ def pressure_rate(regulator, duty, pressure):
     return (alpha if inflating else -alpha) * upstream * decay
 
 
-@njit(cache=True)
+@njit("float64(float64[:], float64, float64)", cache=True)
 def duty_for_rate(regulator, rate, pressure):
     """Inverse of eq. (30): the duty u in [-1, 1] whose predicted rate is `rate` [bar/s]."""
     duties, inlet, exhaust = _tables(regulator)
@@ -216,7 +219,7 @@ def duty_for_rate(regulator, rate, pressure):
     return magnitude if inflating else -magnitude
 
 
-@njit(cache=True)
+@njit("UniTuple(float64, 2)(float64[:], float64, float64, float64)", cache=True)
 def valve_duties(regulator, reference, pressure, reference_rate):
     """(inlet, exhaust) duties of one sample, eqs. (28)-(32): p_ref, measured p [bar g], rate feed-forward [bar/s]."""
     if abs(reference - pressure) <= regulator[R_TOLERANCE_BAND]:  # eq. (32)
@@ -231,7 +234,7 @@ def valve_duties(regulator, reference, pressure, reference_rate):
 
 
 # ---------------------------------------------------------------- one sample
-@njit(cache=True)
+@njit(f"int64(float64[:], {INPUTS})", cache=True)
 def input_fault(constants, theta1, theta2, p1, p2, demand1, demand2):
     """0 if the inputs can be sampled; 1 + i for the first input i (`INPUT_NAMES`) that is not
     finite; ``VACUUM_FAULT`` + pam for a PAM pressure [Pa g] at or below vacuum."""
@@ -306,7 +309,7 @@ def _advance(store):
     store[SAMPLE_INDEX] += 1.0
 
 
-@njit(cache=True)
+@njit(f"int64(float64[:], float64[:, :], float64[:], {INPUTS})", cache=True)
 def cascade_sample(constants, table, store, theta1, theta2, p1, p2, demand1, demand2):
     """Sample k = store[SAMPLE_INDEX] in cascade mode, then k + 1: angles [rad], PAM pressures
     [Pa g], demands [rad] (the joint references when the feed-forward is online, else
@@ -349,7 +352,7 @@ def cascade_sample(constants, table, store, theta1, theta2, p1, p2, demand1, dem
     return events
 
 
-@njit(cache=True)
+@njit(f"int64(float64[:], float64[:, :], float64[:], {INPUTS})", cache=True)
 def pressure_sample(constants, table, store, theta1, theta2, p1, p2, demand1, demand2):
     """Sample k in pressure mode, then k + 1: the inner loops track the pressure demands [Pa g]
     with their backward-difference rate as the rate feed-forward (`table` unused). Returns
