@@ -254,6 +254,20 @@ def excitation(k):
             (3e5 + 1.5e5 * math.sin(0.05 * k), 2.5e5 + 1e5 * math.cos(0.04 * k)))
 
 
+def test_outputs_are_the_last_sample_and_integer_inputs_count_as_floats():
+    """`step` returns `outputs`, whose `values` are its four fields in order; the compiled
+    sample takes ints as the floats they equal (same bits as float inputs)."""
+    as_floats, as_ints = PdFfPwmController(), PdFfPwmController()
+    for k in range(5):
+        out = as_floats.step((2.0 + k, 0.0), (200000.0 + 1000.0 * k, 300000.0))
+        out_ints = as_ints.step((2 + k, 0), (200000 + 1000 * k, 300000))
+        assert out is as_floats.outputs
+        assert out.values.tolist() == (out.duties.tolist() + out.pressure_references.tolist()
+                                       + out.pressure_feedforwards.tolist() + out.joint_references.tolist())
+        assert out_ints.values.tolist() == out.values.tolist()
+    assert as_ints.get_state() == as_floats.get_state()
+
+
 def test_state_replay_is_bit_identical():
     controller = PdFfPwmController()
     for k in range(50):

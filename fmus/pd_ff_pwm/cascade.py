@@ -25,8 +25,9 @@ feed-forward.
 
 The per-sample arithmetic is compiled (`fmus.pd_ff_pwm.cascade_kernel`, one call per
 sample on preallocated arrays); this module checks the settings, builds the offline table
-and words the warnings. Interface units are SI (rad, Pa gauge); ``parameter_set`` "tuned" (models.md D.3 case F)
-or "paper" (seed 001 Sec. 4.2 as printed) gives the gains that are not set explicitly.
+and words the warnings. Interface units are SI (rad, Pa gauge); ``parameter_set`` "tuned"
+(models.md D.3 case F) or "paper" (seed 001 Sec. 4.2 as printed) gives the gains that are
+not set explicitly.
 """
 from __future__ import annotations
 
@@ -270,7 +271,7 @@ class PdFfPwmController:
             table = self.table
             self._table = np.array([table.pressures[0], table.pressures[1], table.pressure_rates[0],
                                     table.pressure_rates[1], table.angles[0], table.angles[1]]).T.copy()
-        self._sample = _kernel.pressure_sample if self.mode == "pressure" else _kernel.cascade_sample
+        self._sample_kernel = _kernel.pressure_sample if self.mode == "pressure" else _kernel.cascade_sample
         self._store = np.zeros(_kernel.STORE_SIZE)  # state and per-sample exchange of the kernel
         #: the outputs of the last sample (views of the state, `CascadeOutputs`)
         self.outputs = CascadeOutputs.of(self._store)
@@ -300,7 +301,8 @@ class PdFfPwmController:
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
-        """Back to sample 0: no error history, valves closed."""
+        """Back to sample 0: no error history, valves closed; the outputs those of the
+        feed-forward of sample 0 (none in pressure mode or with reference inputs)."""
         self._store[:] = 0.0
         if self.friction is not None:
             self.friction.reset()
@@ -410,7 +412,7 @@ class PdFfPwmController:
         """`step` with the inputs one by one: angles [rad], pressures [Pa g], demands."""
         if self._python_feedforward is not None:
             self._python_feedforward(theta1, theta2, p1, p2, demand1, demand2)
-        events = self._sample(self._constants, self._table, self._store, theta1, theta2, p1, p2, demand1, demand2)
+        events = self._sample_kernel(self._constants, self._table, self._store, theta1, theta2, p1, p2, demand1, demand2)
         if events:
             self._report(events, (theta1, theta2, p1, p2, demand1, demand2))
         return self.outputs

@@ -344,6 +344,7 @@ def cascade_sample(constants, table, store, theta1, theta2, p1, p2, demand1, dem
             rate1 = rate1 + store[EXTRA_FEEDFORWARD_RATE]
             rate2 = rate2 + store[EXTRA_FEEDFORWARD_RATE + 1]
     first = store[HISTORY] == 0.0
+    # PAM i contraction moves joint i by s_i: s_1 = -1 (lowers theta_1), s_2 = +1 (models.md D.1)
     events |= _joint_sample(constants, store, 0, -1.0, reference1, theta1, p1 / PASCAL_PER_BAR, feedforward1, rate1,
                             next1, first)
     events |= _joint_sample(constants, store, 1, 1.0, reference2, theta2, p2 / PASCAL_PER_BAR, feedforward2, rate2,
