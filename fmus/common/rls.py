@@ -149,7 +149,7 @@ class RecursiveLeastSquares:
         phi = np.asarray(regressor, dtype=float)
         if phi.shape != (self.n_parameters,):
             raise ValueError(f"regressor must have shape ({self.n_parameters},), got {phi.shape}")
-        if not (np.all(np.isfinite(phi)) and math.isfinite(measurement)):
+        if not (np.isfinite(phi).all() and math.isfinite(measurement)):
             raise ValueError(f"non-finite RLS input: regressor={phi.tolist()}, measurement={measurement!r}")
         try:
             # any overflow, even one that would leave a finite but meaningless result
@@ -175,7 +175,7 @@ class RecursiveLeastSquares:
         P_phi = self._P @ phi
         gain = P_phi / (lam + phi @ P_phi)
         theta = self._theta + gain * error
-        P = (self._P - np.outer(gain, P_phi)) / lam
+        P = (self._P - gain[:, np.newaxis] * P_phi) / lam  # the outer product gain P_phi^T
         P = 0.5 * (P + P.T)
         trace = np.trace(P)
         if trace > self.trace_bound:
@@ -206,6 +206,20 @@ class RecursiveLeastSquares:
         if trace > self.trace_bound:
             d *= self.trace_bound / trace
         return theta, U, d
+
+    def snapshot(self) -> tuple:
+        """The state, cheaply (an update replaces the arrays, never writes into them); `get_state`
+        is the complete, serialisable form."""
+        if self.form == "ud":
+            return self._theta, self._U, self._d
+        return self._theta, self._P
+
+    def restore_snapshot(self, snapshot: tuple) -> None:
+        """Go back to a `snapshot`."""
+        if self.form == "ud":
+            self._theta, self._U, self._d = snapshot
+        else:
+            self._theta, self._P = snapshot
 
     def get_state(self) -> np.ndarray:
         """Complete state as a flat float array: theta, then P (row-major), or U (row-major) and d."""

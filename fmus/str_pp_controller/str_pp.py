@@ -141,8 +141,9 @@ def pole_placement_rhs(theta, desired) -> np.ndarray:
     return np.array([d1 + 1.0 - a1, d2 + a1 - a2, d3 + a2, d4])
 
 
-def design_problem(theta) -> str | None:
-    """Why the pole-placement system for `theta` is ill-conditioned, or None if it is fine."""
+def design_problem(theta, matrix=None) -> str | None:
+    """Why the pole-placement system for `theta` is ill-conditioned, or None if it is fine
+    (`matrix`: its `pole_placement_matrix`, if already built)."""
     a1, a2, b1, b2 = (float(p) for p in theta)
     if abs(b1 + b2) < B_SUM_RELATIVE_TOLERANCE * (abs(b1) + abs(b2)):
         return f"static gain B(1) = b1 + b2 = {b1 + b2:.3g} is almost zero"
@@ -153,15 +154,23 @@ def design_problem(theta) -> str | None:
     scale = sum(map(abs, products))
     if abs(resultant) < RESULTANT_RELATIVE_TOLERANCE * scale:
         return f"A and B almost share a root (resultant {resultant:.3g})"
-    condition = np.linalg.cond(pole_placement_matrix(theta))
+    if matrix is None:
+        matrix = pole_placement_matrix(theta)
+    # cond(M) as numpy.linalg.cond computes it (largest over smallest singular value, inf when singular)
+    singular_values = np.linalg.svd(matrix, compute_uv=False)
+    largest, smallest = float(singular_values[0]), float(singular_values[-1])
+    condition = largest / smallest if smallest > 0.0 else math.inf
     if not condition <= MAX_CONDITION_NUMBER:
         return f"cond(M) = {condition:.3g} exceeds {MAX_CONDITION_NUMBER:.0e}"
     return None
 
 
-def solve_pole_placement(theta, desired) -> ControllerPolynomials:
-    """Controller polynomials from the linear system (11), solved numerically."""
-    q0, q2, beta, gamma = np.linalg.solve(pole_placement_matrix(theta), pole_placement_rhs(theta, desired))
+def solve_pole_placement(theta, desired, matrix=None) -> ControllerPolynomials:
+    """Controller polynomials from the linear system (11), solved numerically (`matrix`: its
+    `pole_placement_matrix`, if already built)."""
+    if matrix is None:
+        matrix = pole_placement_matrix(theta)
+    q0, q2, beta, gamma = np.linalg.solve(matrix, pole_placement_rhs(theta, desired))
     return ControllerPolynomials(float(q0), float(q2), float(beta), float(gamma))
 
 
@@ -362,7 +371,7 @@ class StrPpController:
             raise ValueError(f"measured_deg must be finite, got {measured_deg!r}")
         y = float(measured_deg)
         w = float(reference_deg)
-        estimator_state = self._estimator.get_state()
+        estimator_state = self._estimator.snapshot()
         regressor = np.array([-self._y1, -self._y2, self._u1, self._u2])  # models.md A.1
         prediction_error = self._estimator.update(regressor, y)  # raises with state unchanged
         theta = self._estimator.parameters
@@ -385,7 +394,7 @@ class StrPpController:
             + gamma * self._u2
         )
         if math.isnan(u_demand):
-            self._estimator.set_state(estimator_state)
+            self._estimator.restore_snapshot(estimator_state)
             raise ValueError(
                 f"control law overflowed for reference_deg={reference_deg!r}, measured_deg={measured_deg!r}; "
                 "state unchanged"
@@ -407,10 +416,11 @@ class StrPpController:
     def _design_for(self, theta):
         """(design, b1, b2 it was made for, problem) for estimate `theta`: a new design, or the
         last good one held (problem: why) while `theta` makes an ill-conditioned one."""
-        problem = design_problem(theta)
+        matrix = pole_placement_matrix(theta)
+        problem = design_problem(theta, matrix)
         if problem is not None:
             return self._design, self._design_b1, self._design_b2, problem
-        return solve_pole_placement(theta, self.desired), float(theta[2]), float(theta[3]), None
+        return solve_pole_placement(theta, self.desired, matrix), float(theta[2]), float(theta[3]), None
 
     def _note_transitions(self, problem, prefilter_active: bool, design_b1: float, design_b2: float) -> None:
         """Queue a warning when the design starts or stops being held, or the prefilter switches."""
@@ -438,6 +448,21 @@ class StrPpController:
             design_held=self._design_held,
             prefilter_active=self._prefilter_active,
         )
+
+    _STEPPED = ("_y1", "_y2", "_u1", "_u2", "_voltage", "_filtered_reference1", "_design", "_design_b1",
+                "_design_b2", "_prediction_error", "_design_held", "_prefilter_active")
+
+    def snapshot(self) -> tuple:
+        """The state `step` changes, cheaply copied (for going back after a refused step;
+        `get_state` is the complete, serialisable form)."""
+        return self._estimator.snapshot(), tuple(getattr(self, name) for name in self._STEPPED)
+
+    def restore_snapshot(self, snapshot: tuple) -> None:
+        """Go back to a `snapshot`."""
+        estimator, values = snapshot
+        self._estimator.restore_snapshot(estimator)
+        for name, value in zip(self._STEPPED, values):
+            setattr(self, name, value)
 
     @property
     def state_size(self) -> int:

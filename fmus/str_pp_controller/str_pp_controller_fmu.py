@@ -92,10 +92,10 @@ class StrPpController(PamFmuBase):
         self._next_sample += 1
 
     def _save(self):
-        return self.core.get_state(), self._next_sample
+        return self.core.snapshot(), self._next_sample
 
     def _restore(self, saved):
-        self.core.set_state(saved[0])
+        self.core.restore_snapshot(saved[0])
         self._next_sample = saved[1]
 
     def _log_core_warnings(self):
