@@ -6,9 +6,10 @@ watch of the supply. `fmus.pd_ff_pwm.cascade` (the controller) and
 `fmus.pd_ff_pwm.pressure_regulator` (the valve model) are the Python interfaces; they
 load this module through `fmus.common.jit_cache.load_kernel`. Everything here is
 ordinary float arithmetic in the order of the formulas as written, so that a sample gives
-the same bits as the same formulas evaluated by CPython (no fast-math: no fused
-multiply-add, no reassociation); `python_max`/`python_min` keep the builtins' choice
-between equal values (the sign of a zero).
+the same bits as the same formulas evaluated by CPython: no fast-math (no fused
+multiply-add, no reassociation), ``math.exp`` is the C library's as in CPython, a division
+by zero raises ZeroDivisionError as there, and `python_max`/`python_min` keep the builtins'
+choice between equal values (the sign of a zero).
 
 Units: angles in the loops deg, pressures bar (gauge unless ``absolute``), rates per s;
 the outputs in the store SI (Pa gauge, rad).
@@ -16,7 +17,8 @@ the outputs in the store SI (Pa gauge, rad).
 Three float64 arrays carry everything:
 
 - ``constants``: the controller's parameters (`SAMPLE_TIME` ... `REGULATOR_SIZE`), then the
-  two regulators' vectors (`regulator_vector` layout, PAM 1 then PAM 2);
+  two regulators' vectors (`R_K_INNER` ... `R_TABLES` layout, `PressureRegulator.vector`;
+  PAM 1 then PAM 2);
 - ``table``: the offline feed-forward, one row per sample, columns `TABLE_COLUMNS`
   (a single unused row without a table);
 - ``store``: the controller state (the first `STATE_SIZE` entries, the layout of
