@@ -254,6 +254,20 @@ def excitation(k):
             (3e5 + 1.5e5 * math.sin(0.05 * k), 2.5e5 + 1e5 * math.cos(0.04 * k)))
 
 
+def test_outputs_are_the_last_sample_and_integer_inputs_count_as_floats():
+    """`step` returns `outputs`, whose `values` are its four fields in order; the compiled
+    sample takes ints as the floats they equal (same bits as float inputs)."""
+    as_floats, as_ints = PdFfPwmController(), PdFfPwmController()
+    for k in range(5):
+        out = as_floats.step((2.0 + k, 0.0), (200000.0 + 1000.0 * k, 300000.0))
+        out_ints = as_ints.step((2 + k, 0), (200000 + 1000 * k, 300000))
+        assert out is as_floats.outputs
+        assert out.values.tolist() == (out.duties.tolist() + out.pressure_references.tolist()
+                                       + out.pressure_feedforwards.tolist() + out.joint_references.tolist())
+        assert out_ints.values.tolist() == out.values.tolist()
+    assert as_ints.get_state() == as_floats.get_state()
+
+
 def test_state_replay_is_bit_identical():
     controller = PdFfPwmController()
     for k in range(50):
@@ -301,18 +315,18 @@ def test_pressure_mode_tracks_demands_with_their_rate_as_feedforward():
     regulator = controller.regulators[0]
     controller.step((2.0, 0.0), (2.0e5, 2.0e5), (2.0e5, 2.0e5))
     out = controller.step((2.0, 0.0), (2.0e5, 2.0e5), (2.2e5, 1.7e5))
-    assert out.duties[:2] == list(regulator.valve_duties(2.2, 2.0, (2.2 - 2.0) / 0.005))
+    assert out.duties[:2].tolist() == list(regulator.valve_duties(2.2, 2.0, (2.2 - 2.0) / 0.005))
     assert out.duties[0] == 1.0 and out.duties[2] == 0.0 and out.duties[3] > 0.0
     assert out.pressure_references == pytest.approx([2.2e5, 1.7e5], rel=1e-15)
-    assert out.joint_references == [0.0, 0.0]
+    assert out.joint_references.tolist() == [0.0, 0.0]
 
 
 def test_interpolate_is_numpy_interp_bit_for_bit():
-    """The regulator's per-sample interpolation in Python floats gives numpy.interp's bits:
-    inside segments, on the grid points, outside both ends."""
+    """The regulator's per-sample interpolation (compiled, one float at a time) gives
+    numpy.interp's bits: inside segments, on the grid points, outside both ends."""
     from fmus.pd_ff_pwm.pressure_regulator import SEED001_INLET_ALPHA, interpolate
-    xp = [0.0, *SEED001_INLET_ALPHA]
-    fp = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
+    xp = np.array([0.0, *SEED001_INLET_ALPHA])
+    fp = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0])
     rng = np.random.default_rng(7)
     points = np.concatenate([rng.uniform(-0.5, 3.5, 20000), xp, np.nextafter(xp, 10.0), np.nextafter(xp, -10.0)])
     ours = np.array([interpolate(float(x), xp, fp) for x in points])
