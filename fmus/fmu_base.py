@@ -481,26 +481,20 @@ class PamFmuBase(Fmi2Slave):
         self._terminated = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if not self._store:
-            return self._do_step(current_time, step_size)
-        self._pull_inputs()
-        accepted = self._do_step(current_time, step_size)  # never raises
-        self._push_outputs()
-        return accepted
-
-    def _do_step(self, current_time: float, step_size: float) -> bool:
+        if self._store:
+            self._pull_inputs()  # the Real inputs as the host set them through the binary's store
         time = self._time
         # the contract checks in one condition (NaN fails every comparison); `_refused_step`
-        # names what failed
+        # names what failed (nothing changed: the store needs no update)
         if not (self._failure is None and self._call_error is None and self._initialized and not self._terminated
                 and 0.0 < step_size < _INF and abs(current_time - time) <= 1e-9 * max(1.0, abs(time))):
             return self._refused_step(current_time, step_size)
         try:
             accepted = self.step(current_time, step_size)
         except Exception as error:
-            self.log(f"doStep at t = {current_time!r} s failed: {type(error).__name__}: {error}",
-                     Fmi2Status.error)
-            return False
+            accepted = self.error(f"doStep at t = {current_time!r} s failed: {type(error).__name__}: {error}")
+        if self._store:
+            self._push_outputs()  # whatever the step changed, before it is accepted or refused
         if accepted is False:
             return False
         self._time = current_time + step_size
