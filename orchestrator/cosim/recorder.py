@@ -2,7 +2,8 @@
 
 Rows are gathered in a preallocated block (filled in place by the master) and written and
 flushed every `block_rows` rows and when the run ends, so a run that stops at time t (an error, Ctrl-C) keeps every
-sample up to t. Values are written in display units (deg, bar), named in the header as
+sample up to t. The text of results.csv is formatted and written by a process of its own
+(`orchestrator.cosim.csv_writer`), beside the master. Values are written in display units (deg, bar), named in the header as
 ``name [unit]``. For the metrics and plots each numeric column is also kept in SI units, on
 disk (`ColumnFile`: an unnamed file in the run folder, read back as a memory map), so the
 memory of a run does not grow with its stop time; a metric reads only the columns it uses.
@@ -20,6 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
+from orchestrator.cosim.csv_writer import CsvWriterProcess
 from orchestrator.signals import DTYPE, VECTORS, Signal
 
 
@@ -81,9 +83,7 @@ class Recorder:
         self._typed_files = {v: [ColumnFile(self.path.parent, DTYPE[v]) for _ in range(block.shape[1])]
                              for v, block in self.typed_blocks.items() if v != "String"}
         self._strings_kept: list[np.ndarray] = []
-        self._file = open(self.path, "w", newline="")
         header = ["time [s]"] + [f"{s.name} [{s.shown_unit}]" for s in self.signals]
-        self._file.write(",".join(header) + "\n")
         self._row_format = ",".join(["%.17g"] * (len(reals) + 1)) + "\n"
         if self.typed_blocks:
             # fields in the column order, filled from [time, reals..., then each other vector's columns]
@@ -91,7 +91,8 @@ class Recorder:
                                                       for s in self.signals]) + "\n"
             grouped = [s for v in VECTORS for s in self.signals if s.vector == v]
             self._column_order = [0] + [1 + grouped.index(s) for s in self.signals]
-        self._file.flush()
+        self._closed = False
+        self._writer = CsvWriterProcess(self.path, ",".join(header) + "\n", self._row_format)
 
     def write_block(self, rows: int) -> None:
         """Keep the first `rows` rows of the blocks (filled by the caller), write and flush them."""
@@ -101,7 +102,7 @@ class Recorder:
                 column.append(values)
             scaled = kept * self._factors
             if not self.typed_blocks:
-                self._file.write((self._row_format * rows) % tuple(scaled.ravel().tolist()))
+                self._writer.write(rows, scaled.ravel().tolist())
             else:
                 columns = [scaled]
                 for vector, block in self.typed_blocks.items():
@@ -115,13 +116,14 @@ class Recorder:
                         typed = np.vectorize(quoted, otypes=[object])(typed) if typed.size else typed
                     columns.append(typed.astype(object))
                 fields = np.concatenate([c.astype(object) for c in columns], axis=1)[:, self._column_order]
-                self._file.write((self._row_format * rows) % tuple(fields.ravel().tolist()))
-            self._file.flush()
+                self._writer.write(rows, fields.ravel().tolist())
 
     def close(self) -> None:
-        """Close results.csv; the recorded columns stay readable."""
-        if not self._file.closed:
-            self._file.close()
+        """Close results.csv (every row written is on disk when this returns); the recorded
+        columns stay readable."""
+        if not self._closed:
+            self._closed = True
+            self._writer.close()
             for column in self._real_files + [c for files in self._typed_files.values() for c in files]:
                 column.close()
 

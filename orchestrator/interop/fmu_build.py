@@ -213,7 +213,7 @@ def build_fmu(source: FmuSource, dest_dir: Path) -> Path:
                                              project_files=[package, requirements], **BUILD_OPTIONS))
         finally:
             _forget_build_imports(script, plan)
-    install_binary(path, source.model_name)
+    install_binary(path)
     add_documentation(path, source.script_path.parent / "documentation" / f"{source.model_name}.html")
     return path
 
@@ -240,11 +240,14 @@ def compile_binary(output: Path) -> Path:
     return output
 
 
-def install_binary(fmu_path: Path, model_identifier: str) -> None:
+def install_binary(fmu_path: Path) -> None:
     """Put our binary in front of pythonfmu's in the FMU's ``binaries/linux64``: pythonfmu's
-    ``<model>.so`` becomes ``<model>.pythonfmu.so`` and ``<model>.so`` is ours, which
-    forwards every call to it (see ``fmus/binary/pamcosim_fmi2.c``). Other platforms keep
-    pythonfmu's binary alone."""
+    ``<model identifier>.so`` becomes ``<model identifier>.pythonfmu.so`` and
+    ``<model identifier>.so`` is ours, which forwards every call to it (see
+    ``fmus/binary/pamcosim_fmi2.c``). Other platforms keep pythonfmu's binary alone."""
+    from fmpy import read_model_description
+
+    model_identifier = read_model_description(str(fmu_path)).coSimulation.modelIdentifier
     binary = f"binaries/linux64/{model_identifier}.so"
     backend = f"binaries/linux64/{model_identifier}{BACKEND_SUFFIX}"
     with tempfile.TemporaryDirectory(prefix="pamcosim_binary_") as tmp:

@@ -1,0 +1,96 @@
+"""results.csv written by a process of its own, so its text formatting runs beside the master.
+
+Formatting a recorded row as text costs more than a macro step of the flagship: ``%.17g``
+(the exact round-trip form) takes about 0.7 us per value, 10 us for a row of 15. The master
+therefore hands each block of rows (its values as Python numbers, pickled) to a child
+process that formats them with the row format and appends them to results.csv, flushing
+after every block. The text is exactly what formatting in the master would give: the same
+format applied to the same values.
+
+The child starts in a session of its own, so a Ctrl-C in the terminal or a signal to the
+master's process group does not stop it: it writes every block it received and ends when
+the master closes the pipe (`CsvWriterProcess.close`) or dies (end of file). It needs only
+the standard library: this file runs as a script in a fresh interpreter.
+
+Protocol on the child's stdin: messages of an 8-byte little-endian length, then a pickle:
+first ``(header, row_format)``, then ``(rows, values)`` per block, then ``None``.
+"""
+from __future__ import annotations
+
+import pickle
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+_LENGTH = struct.Struct("<Q")
+
+
+class CsvWriterProcess:
+    """The master's side: start the writer of `path`, send it blocks, close it."""
+
+    def __init__(self, path: Path, header: str, row_format: str):
+        self.path = Path(path)
+        self._process = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), str(self.path)],
+                                         stdin=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+        self._send((header, row_format))
+
+    def _send(self, message) -> None:
+        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            self._process.stdin.write(_LENGTH.pack(len(data)) + data)
+            self._process.stdin.flush()
+        except (BrokenPipeError, ValueError):  # the child is gone (ValueError: pipe already closed)
+            raise OSError(f"the writer of {self.path} stopped: {self._child_error()}") from None
+
+    def _child_error(self) -> str:
+        code = self._process.wait()
+        text = self._process.stderr.read().decode("utf-8", "replace").strip()
+        return (text.splitlines()[-1] if text else "no message") + f" (exit status {code})"
+
+    def write(self, rows: int, values: list) -> None:
+        """Append `rows` rows: `values` holds them one after the other, in the row format's order."""
+        self._send((rows, values))
+
+    def close(self) -> None:
+        """Send the end, wait until every row is on disk; OSError if the writer failed."""
+        if self._process.stdin.closed:
+            return
+        try:
+            self._send(None)
+        finally:
+            self._process.stdin.close()
+        code = self._process.wait()
+        if code != 0:
+            raise OSError(f"the writer of {self.path} failed: {self._child_error()}")
+        self._process.stderr.close()
+
+
+def _read_exactly(stream, size: int) -> bytes:
+    data = stream.read(size)
+    return data if len(data) == size else b""
+
+
+def serve(path: str) -> int:
+    """The child: read messages from stdin and write results.csv until the end or end of file."""
+    stream = sys.stdin.buffer
+    with open(path, "w", newline="") as out:
+        row_format = None
+        while True:
+            length = _read_exactly(stream, _LENGTH.size)
+            if not length:
+                return 0  # the master died: every block it sent is written
+            message = pickle.loads(_read_exactly(stream, _LENGTH.unpack(length)[0]))
+            if message is None:
+                return 0
+            if row_format is None:
+                header, row_format = message
+                out.write(header)
+            else:
+                rows, values = message
+                out.write((row_format * rows) % tuple(values))
+            out.flush()
+
+
+if __name__ == "__main__":
+    sys.exit(serve(sys.argv[1]))
