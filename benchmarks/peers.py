@@ -8,8 +8,9 @@ Hosts, each run in its own process on the same FMUs and the same exported SSP ar
 - ``ours-jacobi``: the same in Jacobi mode, the reference of the Jacobi hosts below;
 - ``fmpy-loop``: a hand-written fmpy loop (setReal / doStep / getReal, controller then plant);
 - ``libcosim``: OSP libcosim (libcosimpy) from the SSP archive (its fixed-step algorithm is Jacobi);
-- ``ecos``: Ecos (ecospy): skipped with a line saying why (ecospy not importable here, and
-  the Ecos runner is on branch ``ecos``, not yet in this checkout);
+- ``ecos``: Ecos (ecospy) from the SSP archive, its parameter set chosen as
+  `orchestrator.interop.crosscheck.run_ecos` does (its fixed-step algorithm is Jacobi);
+  skipped with a line saying why when ecospy is not importable;
 - ``simulate-ssp``: ``fmpy.ssp.simulate_ssp`` on the SSP archive (its loop time includes its set-up);
 - ``floor``: the no-FMI floor, the same closed loop over the pure cores
   (`fmus.pd_ff_pwm.cascade.PdFfPwmController` and `fmus.pam_plant.spring_gear_arm.SpringGearArm`),
@@ -175,6 +176,28 @@ def worker_libcosim(system, ssp):
     return wall, cpu, final
 
 
+def worker_ecos(system, ssp):
+    from ecospy import EcosLib, EcosSimulation
+
+    from orchestrator.interop.ssp import parameter_set_name
+
+    h = system.components["plant"].step
+    EcosLib.set_log_level("warn")
+    simulation = EcosSimulation(step_size=h, ssp_path=str(ssp))
+    try:
+        if not simulation.init(parameter_set=parameter_set_name(system)):
+            raise RuntimeError(f"Ecos could not initialise {ssp.name}: {EcosLib.get_last_error()}")
+        n = int(round(system.stop_time / h))
+        start = _clock()
+        simulation.step(n)
+        wall, cpu = _since(start)
+        final = [simulation.get_real("::".join(system.signal_owner(ref))) for ref in FINAL]
+        simulation.terminate()
+    finally:
+        simulation.free()
+    return wall, cpu, final
+
+
 def worker_simulate_ssp(system, ssp):
     from fmpy.ssp.simulation import simulate_ssp
 
@@ -200,6 +223,8 @@ def run_worker(args) -> None:
         result = worker_fmpy_loop(system, fmu_dir)
     elif args.worker == "libcosim":
         result = worker_libcosim(system, ssp)
+    elif args.worker == "ecos":
+        result = worker_ecos(system, ssp)
     else:
         result = worker_simulate_ssp(system, ssp)
     wall, cpu, final = result
@@ -251,11 +276,12 @@ def main(argv=None) -> int:
         run_worker(args)
         return 0
     hosts = list(args.hosts)
-    if "ecos" in hosts:  # the Ecos runner lives on branch `ecos`; until it is merged there is no host to call
-        imports = not subprocess.run([sys.executable, "-c", "import ecospy"], capture_output=True).returncode
-        print("ecos = skipped: " + ("ecospy imports, but this checkout has no Ecos runner to time yet" if imports
-                                    else "ecospy is not importable in this environment"))
-        hosts.remove("ecos")
+    if "ecos" in hosts:
+        probe = subprocess.run([sys.executable, "-c", "import ecospy"], capture_output=True, text=True)
+        if probe.returncode:  # not installed, or its library misses libtbb12 (OSError)
+            reason = (probe.stderr.strip().splitlines() or ["no message"])[-1]
+            print(f"ecos = skipped: ecospy is not importable in this environment ({reason})")
+            hosts.remove("ecos")
     roots = [ROOT] + [r.resolve() for r in args.root]
     labels = {root: ("this" if root == ROOT else root.name.replace("-", "_")) for root in roots}
     samples = {(root, host): [] for root in roots for host in hosts}

@@ -16,10 +16,11 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.extending import register_jitable
 
 from fmus.common import planar_two_link
 from fmus.common.friction import end_stop_torque, smooth_friction
-from fmus.common.input_limits import clamp_inputs
+from fmus.common.input_limits import DIVERGED, clamp_inputs
 from fmus.common.pam import mas_force, mas_volume, mas_volume_rate
 from fmus.common.pneumatics import (chamber_gas_energy, chamber_pressure_rate,
                                     orifice_mass_flow, series_conductance)
@@ -72,7 +73,17 @@ GRAVITY = _INDEX["gravity"]
 INTEGRATION_STEP = _INDEX["integration_step"]
 
 STATE_SIZE = 12
+INPUT_SIZE = 2
 OUTPUT_SIZE = 8
+#: layout of the work vector `advance` reads and writes (offsets into it): the state, the
+#: inputs as received, the outputs after the step; then its scratch: the state at the step's
+#: start, the sanitised voltages and the RK4 stages
+INPUTS = STATE_SIZE
+OUTPUTS = INPUTS + INPUT_SIZE
+START = OUTPUTS + OUTPUT_SIZE
+VOLTAGES = START + STATE_SIZE
+STAGES = VOLTAGES + INPUT_SIZE         # k1, k2, k3, k4, stage: STATE_SIZE each
+WORK_SIZE = STAGES + 5 * STATE_SIZE
 #: centre voltage of the 5/3 valve [V]; also what a non-finite command becomes
 CENTRE_VOLTAGE = 5.0
 MAX_VOLTAGE = 10.0
@@ -137,9 +148,13 @@ def _joint_rates_and_torque(j, x, voltage, prm, dx):
             + end_stop_torque(q, rate, -limit, limit, prm[STOP_STIFFNESS], prm[STOP_DAMPING], prm[STOP_TRANSITION]))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(error_model="numpy", inline="always")
 def derivatives_into(x, voltages, prm, dx):
-    """Write dx/dt of the 12 states into `dx` for valve voltages held at `voltages` [V]."""
+    """Write dx/dt of the 12 states into `dx` for valve voltages held at `voltages` [V].
+
+    Inlined into its callers (`advance` calls it four times per RK4 sub-step; a call
+    of its own costs about a tenth of the step).
+    """
     tau1 = _joint_rates_and_torque(0, x, voltages[0], prm, dx)
     tau2 = _joint_rates_and_torque(1, x, voltages[1], prm, dx)
     q1 = x[8]
@@ -166,10 +181,9 @@ def derivatives(x, voltages, prm):
     return dx
 
 
-@njit(cache=True, error_model="numpy")
-def outputs(x, prm):
-    """Outputs: q1, q2 [rad], q1', q2' [rad/s], pA1, pB1, pA2, pB2 gauge [Pa]."""
-    y = np.empty(OUTPUT_SIZE)
+@register_jitable
+def outputs_into(x, prm, y):
+    """Write the outputs into `y`: q1, q2 [rad], q1', q2' [rad/s], pA1, pB1, pA2, pB2 gauge [Pa]."""
     p_atm = prm[ATMOSPHERE]
     y[0] = x[8]
     y[1] = x[9]
@@ -179,32 +193,45 @@ def outputs(x, prm):
     y[5] = x[3] - p_atm
     y[6] = x[6] - p_atm
     y[7] = x[7] - p_atm
+
+
+@njit(cache=True, error_model="numpy")
+def outputs(x, prm):
+    """Outputs (new array): q1, q2 [rad], q1', q2' [rad/s], pA1, pB1, pA2, pB2 gauge [Pa]."""
+    y = np.empty(OUTPUT_SIZE)
+    outputs_into(x, prm, y)
     return y
 
 
 @njit(cache=True, error_model="numpy")
-def advance(x, raw_voltages, dt, prm):
-    """Integrate `x` in place over `dt` [s] with the (sanitised) voltages held.
+def advance(work, dt, prm):
+    """Integrate the state in `work` in place over `dt` [s] with its (sanitised) voltages held.
 
-    Voltages are clamped to [0, 10] V, a non-finite one becomes 5 V (closed centre).
-    Classical RK4 with n = ceil(dt / integration_step) equal sub-steps.
+    `work` is the plant's work vector (layout: `INPUTS`, `OUTPUTS`, ..., `WORK_SIZE`
+    entries): the state and the valve voltages [V] are read from it, the state and the
+    outputs after the step are written to it, nothing is allocated. Voltages are clamped
+    to [0, 10] V, a non-finite one becomes 5 V (closed centre). Classical RK4 with
+    n = ceil(dt / integration_step) equal sub-steps.
 
     Returns
     -------
-    tuple
-        (outputs after the step, non-finite input mask, clamped input mask, ok); bit
-        i of a mask refers to input i. ``ok`` is False if the integration produced a
-        non-finite state; `x` is then left as it was before the call.
+    int
+        Status word (`fmus.common.input_limits`): the non-finite and clamped inputs, and
+        ``DIVERGED`` if the integration produced a non-finite state, which is then put back
+        as it was before the call (the outputs are those of that state).
     """
-    voltages, non_finite, clamped = clamp_inputs(raw_voltages, 0.0, MAX_VOLTAGE, CENTRE_VOLTAGE)
-    start = x.copy()
+    x = work[:STATE_SIZE]
+    voltages = work[VOLTAGES:VOLTAGES + INPUT_SIZE]
+    status = clamp_inputs(work[INPUTS:INPUTS + INPUT_SIZE], 0.0, MAX_VOLTAGE, CENTRE_VOLTAGE, voltages)
+    start = work[START:START + STATE_SIZE]
+    start[:] = x
     n = substep_count(dt, prm[INTEGRATION_STEP])
     h = dt / n if n > 0 else 0.0
-    k1 = np.empty(STATE_SIZE)
-    k2 = np.empty(STATE_SIZE)
-    k3 = np.empty(STATE_SIZE)
-    k4 = np.empty(STATE_SIZE)
-    stage = np.empty(STATE_SIZE)
+    k1 = work[STAGES:STAGES + STATE_SIZE]
+    k2 = work[STAGES + STATE_SIZE:STAGES + 2 * STATE_SIZE]
+    k3 = work[STAGES + 2 * STATE_SIZE:STAGES + 3 * STATE_SIZE]
+    k4 = work[STAGES + 3 * STATE_SIZE:STAGES + 4 * STATE_SIZE]
+    stage = work[STAGES + 4 * STATE_SIZE:STAGES + 5 * STATE_SIZE]
     for _ in range(n):
         derivatives_into(x, voltages, prm, k1)
         rk4_stage(x, k1, 0.5 * h, stage)
@@ -214,10 +241,11 @@ def advance(x, raw_voltages, dt, prm):
         rk4_stage(x, k3, h, stage)
         derivatives_into(stage, voltages, prm, k4)
         rk4_update(x, k1, k2, k3, k4, h)
-    ok = all_finite(x)
-    if not ok:
+    if not all_finite(x):
         x[:] = start
-    return outputs(x, prm), non_finite, clamped, ok
+        status |= DIVERGED
+    outputs_into(x, prm, work[OUTPUTS:OUTPUTS + OUTPUT_SIZE])
+    return status
 
 
 @njit(cache=True, error_model="numpy")

@@ -13,6 +13,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from fmus.common.input_limits import CLAMPED_SHIFT, DIVERGED
 from fmus.common.time_grid import quantise_time
 
 
@@ -26,8 +27,9 @@ class KernelPlant:
     ----------
     kernel : module
         The compiled kernel (`fmus.common.jit_cache.load_kernel`): ``STATE_SIZE``,
-        ``advance(x, raw_inputs, dt, prm) -> (outputs, non_finite_mask,
-        clamped_mask, ok)``, ``derivatives``, ``outputs``, ``stored_energy``,
+        ``INPUT_SIZE``, ``OUTPUT_SIZE``, the work-vector layout (``INPUTS``, ``OUTPUTS``,
+        ``WORK_SIZE``: the state first), ``advance(work, dt, prm) -> status``
+        (`fmus.common.input_limits`), ``derivatives``, ``outputs``, ``stored_energy``,
         ``chamber_volumes``.
     input_names, output_names, output_units, state_names : tuple of str
         Signal names (docs/signals.md) and SI units of the outputs.
@@ -63,13 +65,23 @@ class KernelPlant:
             Inputs that leave the plant at rest (valves closed), used once to load
             every compiled entry point now, so that no later call pays for it.
         """
+        kernel = self.kernel
         self._parameters = parameters
         self._vector = vector
-        self._state = np.empty(self.kernel.STATE_SIZE)
+        # the one vector the kernel's `advance` reads and writes; the state, the inputs and
+        # the outputs are views of it, so a step allocates nothing
+        self._work = np.zeros(kernel.WORK_SIZE)
+        self._state = self._work[:kernel.STATE_SIZE]
+        self._inputs = self._work[kernel.INPUTS:kernel.INPUTS + kernel.INPUT_SIZE]
+        self._outputs = self._work[kernel.OUTPUTS:kernel.OUTPUTS + kernel.OUTPUT_SIZE].view()
+        self._outputs.flags.writeable = False
+        self._input_count = kernel.INPUT_SIZE
+        self._advance = kernel.advance
         self._step_given = self._step_rounded = math.nan  # the last dt given to `step`, and its rounding
         self.reset()
-        self.kernel.advance(self._state, idle_inputs, 0.0, self._vector)
-        self.kernel.derivatives(self._state, idle_inputs, self._vector)
+        self._inputs[:] = idle_inputs
+        self._advance(self._work, 0.0, self._vector)
+        kernel.derivatives(self._state, idle_inputs, self._vector)
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -93,6 +105,7 @@ class KernelPlant:
         self.last_non_finite_inputs: tuple[str, ...] = ()
         self.last_clamped_inputs: tuple[str, ...] = ()
         self.non_finite_input_count = 0
+        self._last_status = 0
         return self.outputs()
 
     def outputs(self) -> np.ndarray:
@@ -100,7 +113,7 @@ class KernelPlant:
         return self.kernel.outputs(self._state, self._vector)
 
     def step(self, t: float, dt: float, inputs: Sequence[float]) -> np.ndarray:
-        """Advance from time `t` by `dt` [s] with `inputs` held; returns the outputs.
+        """Advance from time `t` by `dt` [s] with `inputs` held; returns the outputs (a new array).
 
         The inputs are in `input_names` order and units. The plant keeps all it
         needs in its state, so `t` only documents the call; `dt` must be >= 0. `dt` is
@@ -113,26 +126,40 @@ class KernelPlant:
         FloatingPointError
             If the integration diverged (state left as before the call).
         """
+        return self.step_in_place(t, dt, inputs).copy()
+
+    def step_in_place(self, t: float, dt: float, inputs: Sequence[float]) -> np.ndarray:
+        """`step` without allocation: returns the core's own read-only output vector.
+
+        The same array comes back from every call, overwritten by the next step (a
+        wrapper copies the values out at once, e.g. with ``tolist``). Raises as `step`.
+        """
         if dt != self._step_given:  # the same step every time in a co-simulation: rounded once
             if not dt >= 0.0 or dt == math.inf:
                 raise ValueError(f"step size dt must be finite and >= 0, got {dt!r}")
             self._step_given, self._step_rounded = dt, quantise_time(dt)
-        dt = self._step_rounded
-        u = np.asarray(inputs, dtype=np.float64)
-        if u.shape != (len(self.input_names),):
-            raise ValueError(f"expected {len(self.input_names)} inputs {self.input_names}, got shape {u.shape}")
-        y, non_finite, clamped, ok = self.kernel.advance(self._state, u, dt, self._vector)
-        if not ok:
-            raise FloatingPointError(
-                f"{self.plant_label}: the state became non-finite integrating from t = {t} s over {dt} s; "
-                f"the state before the step is kept")
-        if non_finite or clamped or self.last_non_finite_inputs or self.last_clamped_inputs:
-            self._record_input_faults(non_finite, clamped)
-        return y
+        try:
+            if len(inputs) != self._input_count:  # (a single number would fill every input)
+                raise ValueError
+            self._inputs[:] = inputs
+        except (TypeError, ValueError):
+            raise ValueError(f"expected {self._input_count} numbers for the inputs {self.input_names}, "
+                             f"got {inputs!r}") from None
+        status = self._advance(self._work, self._step_rounded, self._vector)
+        if status or self._last_status:
+            self._record_status(t, status)
+        return self._outputs
 
-    def _record_input_faults(self, non_finite: int, clamped: int) -> None:
-        self.last_non_finite_inputs = tuple(n for i, n in enumerate(self.input_names) if non_finite >> i & 1)
-        self.last_clamped_inputs = tuple(n for i, n in enumerate(self.input_names) if clamped >> i & 1)
+    def _record_status(self, t: float, status: int) -> None:
+        """Raise if the step diverged; else record the inputs the kernel replaced or clamped."""
+        if status & DIVERGED:
+            raise FloatingPointError(
+                f"{self.plant_label}: the state became non-finite integrating from t = {t} s over "
+                f"{self._step_rounded} s; the state before the step is kept")
+        self._last_status = status
+        self.last_non_finite_inputs = tuple(n for i, n in enumerate(self.input_names) if status >> i & 1)
+        self.last_clamped_inputs = tuple(n for i, n in enumerate(self.input_names)
+                                         if status >> (CLAMPED_SHIFT + i) & 1)
         self.non_finite_input_count += len(self.last_non_finite_inputs)
 
     def get_state(self) -> np.ndarray:

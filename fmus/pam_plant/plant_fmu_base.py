@@ -4,8 +4,6 @@ clamp warnings, state."""
 import math
 from operator import attrgetter
 
-import numpy as np
-
 from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE
 from fmus.fmu_base import PamFmuBase
 from fmus.pam_plant.sensors import SEED_PARAMETER, SENSOR_PARAMETERS, Sensors
@@ -60,8 +58,13 @@ class PlantFmuBase(PamFmuBase):
                           minimum=-ATMOSPHERIC_PRESSURE if unit == "Pa" else None)
         self.core = None
         self.sensors = None
-        self._inputs = np.zeros(len(self.core_class.input_names))
-        self._read_inputs = attrgetter(*self.core_class.input_names)
+        read = attrgetter(*self.core_class.input_names)
+        #: the input attributes as a tuple, in `core_class.input_names` order
+        self._read_inputs = read if len(self.core_class.input_names) > 1 else (lambda fmu: (read(fmu),))
+        self._output_names = self.core_class.output_names
+        self._set_attributes = self.__dict__.update
+        self._step_core = None        # the core's `step_in_place`
+        self._measure = None          # the sensors' `measure`, None when they pass the true outputs
         self._warned_clamped = set()
 
     def register_parameters(self):
@@ -80,26 +83,26 @@ class PlantFmuBase(PamFmuBase):
         self.core = self.make_core()
         self.sensors = Sensors(self.core_class.output_names, self.angle_noise_std, self.angle_resolution,
                                self.pressure_noise_std, int(getattr(self, SEED_PARAMETER)))
+        self._step_core = self.core.step_in_place
+        self._measure = self.sensors.measure if self.sensors.active else None
         self._warned_clamped = set()
         self._publish(self.core.outputs())
 
     def _publish(self, true_outputs):
-        measured = self.sensors.measure(true_outputs) if self.sensors.active else true_outputs
-        self.__dict__.update(zip(self.core_class.output_names, measured.tolist()))
+        """Set the output attributes to what the sensors measure of `true_outputs`."""
+        measured = true_outputs if self._measure is None else self._measure(true_outputs)
+        self._set_attributes(zip(self._output_names, measured.tolist()))
 
     def step(self, current_time, step_size):
         values = self._read_inputs(self)
-        if type(values) is not tuple:
-            values = (values,)
-        if not all(map(math.isfinite, values)):
+        # one test for the usual case: a NaN or an infinity makes the sum non-finite (a sum
+        # that overflows from finite inputs is told apart by the exact test)
+        if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):
             name, value = next((n, v) for n, v in zip(self.core_class.input_names, values) if not math.isfinite(v))
             return self.error(f"{name} is not finite ({value!r}); step refused, state unchanged")
-        inputs = self._inputs
-        inputs[:] = values
-        core = self.core
-        self._publish(core.step(current_time, step_size, inputs))
-        if core.last_clamped_inputs:
-            self._warn_clamped(core.last_clamped_inputs)
+        self._publish(self._step_core(current_time, step_size, values))
+        if self.core.last_clamped_inputs:
+            self._warn_clamped(self.core.last_clamped_inputs)
         return True
 
     def _warn_clamped(self, names):

@@ -21,7 +21,7 @@ from numba.extending import register_jitable
 from fmus.common import planar_two_link
 from fmus.common import spring_gear_kinematics as sgk
 from fmus.common.friction import end_stop_torque, smooth_friction
-from fmus.common.input_limits import clamp_inputs
+from fmus.common.input_limits import DIVERGED, clamp_inputs
 from fmus.common.pam import (PASCAL_PER_BAR, dmsp_elastic_energy, dmsp_static_force,
                              dmsp_volume, dmsp_volume_rate)
 from fmus.common.pneumatics import chamber_gas_energy, chamber_pressure_rate, orifice_mass_flow
@@ -70,7 +70,18 @@ ODE_SIZE = 6
 STATE_SIZE = 11
 PHASE = 6
 LATCHED_DUTIES = 7
+INPUT_SIZE = 4
 OUTPUT_SIZE = 6
+#: layout of the work vector `advance` reads and writes (offsets into it): the state, the
+#: inputs as received, the outputs after the step; then its scratch: the state at the step's
+#: start, the sanitised duties, the RK4 stages and the open windows of the four valves
+INPUTS = STATE_SIZE
+OUTPUTS = INPUTS + INPUT_SIZE
+START = OUTPUTS + OUTPUT_SIZE
+DUTIES = START + STATE_SIZE
+STAGES = DUTIES + INPUT_SIZE           # k1, k2, k3, k4, stage: ODE_SIZE each
+VALVES = STAGES + 5 * ODE_SIZE         # open flags, window starts, window ends: 4 each
+WORK_SIZE = VALVES + 3 * 4
 #: valve switching instants closer than this are merged [s]
 EVENT_TOLERANCE = 1e-12
 
@@ -146,12 +157,15 @@ def joint_accelerations(x, prm):
     return acc1, acc2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(error_model="numpy", inline="always")
 def derivatives_into(x, valves, prm, coefficients, dx):
     """Write d/dt of the 6 ODE states into `dx` with valve flags `valves` (1 open, 0 shut).
 
     `valves` = [inlet 1, exhaust 1, inlet 2, exhaust 2]; with inlet and exhaust of
     one PAM open together, both flows act (two independent 2/2 valves).
+
+    Inlined into its callers (`advance` calls it four times per RK4 sub-step; a call
+    of its own costs about a tenth of the step).
     """
     acc1, acc2, eps1, slope1, eps2, slope2 = _dynamics(x, prm, coefficients)
     p_supply = prm[SUPPLY]
@@ -187,49 +201,60 @@ def derivatives(x, valves, prm):
     return dx
 
 
-@njit(cache=True, error_model="numpy")
-def outputs(x, prm):
-    """Outputs: θ1, θ2 [rad], θ1', θ2' [rad/s], p1, p2 gauge [Pa]."""
-    y = np.empty(OUTPUT_SIZE)
+@register_jitable
+def outputs_into(x, prm, y):
+    """Write the outputs into `y`: θ1, θ2 [rad], θ1', θ2' [rad/s], p1, p2 gauge [Pa]."""
     for i in range(4):
         y[i] = x[i]
     y[4] = x[4] - prm[ATMOSPHERE]
     y[5] = x[5] - prm[ATMOSPHERE]
+
+
+@njit(cache=True, error_model="numpy")
+def outputs(x, prm):
+    """Outputs (new array): θ1, θ2 [rad], θ1', θ2' [rad/s], p1, p2 gauge [Pa]."""
+    y = np.empty(OUTPUT_SIZE)
+    outputs_into(x, prm, y)
     return y
 
 
 @njit(cache=True, error_model="numpy")
-def advance(x, raw_duties, dt, prm):
-    """Integrate `x` in place over `dt` [s] with the (sanitised) duty inputs held.
+def advance(work, dt, prm):
+    """Integrate the state in `work` in place over `dt` [s] with its (sanitised) duty inputs held.
 
-    Duties are clamped to [0, 1], a non-finite one becomes 0 (closed). The PWM
-    waveform is generated here: at each period start the duties are
-    latched; the step is split exactly at every valve switching instant, and each
-    segment between instants is integrated with equal RK4 sub-steps of at most
-    `integration_step`, the valve flags constant.
+    `work` is the plant's work vector (layout: `INPUTS`, `OUTPUTS`, ..., `WORK_SIZE`
+    entries): the state and the duty inputs [-] are read from it, the state and the
+    outputs after the step are written to it, nothing is allocated. Duties are clamped to
+    [0, 1], a non-finite one becomes 0 (closed). The PWM waveform is generated here: at
+    each period start the duties are latched; the step is split exactly at every valve
+    switching instant, and each segment between instants is integrated with equal RK4
+    sub-steps of at most `integration_step`, the valve flags constant.
 
     Returns
     -------
-    tuple
-        (outputs after the step, non-finite input mask, clamped input mask, ok); bit
-        i of a mask refers to input i. ``ok`` is False if the integration produced a
-        non-finite state; `x` is then left as it was before the call.
+    int
+        Status word (`fmus.common.input_limits`): the non-finite and clamped inputs, and
+        ``DIVERGED`` if the integration produced a non-finite state, which is then put back
+        as it was before the call (the outputs are those of that state).
     """
-    duties, non_finite, clamped = clamp_inputs(raw_duties, 0.0, 1.0, 0.0)
-    start = x.copy()
+    x = work[:STATE_SIZE]
+    duties = work[DUTIES:DUTIES + INPUT_SIZE]
+    status = clamp_inputs(work[INPUTS:INPUTS + INPUT_SIZE], 0.0, 1.0, 0.0, duties)
+    start = work[START:START + STATE_SIZE]
+    start[:] = x
     coefficients = prm[PAM_COEFFICIENTS:PAM_COEFFICIENTS + 8]
     period = prm[PWM_PERIOD]
     t_open = prm[OPENING_DELAY]
     t_close = prm[CLOSING_DELAY]
     max_step = prm[INTEGRATION_STEP]
-    valves = np.empty(4)
-    starts = np.empty(4)
-    ends = np.empty(4)
-    k1 = np.empty(ODE_SIZE)
-    k2 = np.empty(ODE_SIZE)
-    k3 = np.empty(ODE_SIZE)
-    k4 = np.empty(ODE_SIZE)
-    stage = np.empty(ODE_SIZE)
+    k1 = work[STAGES:STAGES + ODE_SIZE]
+    k2 = work[STAGES + ODE_SIZE:STAGES + 2 * ODE_SIZE]
+    k3 = work[STAGES + 2 * ODE_SIZE:STAGES + 3 * ODE_SIZE]
+    k4 = work[STAGES + 3 * ODE_SIZE:STAGES + 4 * ODE_SIZE]
+    stage = work[STAGES + 4 * ODE_SIZE:STAGES + 5 * ODE_SIZE]
+    valves = work[VALVES:VALVES + 4]
+    starts = work[VALVES + 4:VALVES + 8]
+    ends = work[VALVES + 8:VALVES + 12]
     remaining = dt
     while remaining > 0.0:
         if x[PHASE] >= period - EVENT_TOLERANCE:
@@ -268,10 +293,11 @@ def advance(x, raw_duties, dt, prm):
             break
         x[PHASE] = next_event
         remaining -= segment
-    ok = all_finite(x)
-    if not ok:
+    if not all_finite(x):
         x[:] = start
-    return outputs(x, prm), non_finite, clamped, ok
+        status |= DIVERGED
+    outputs_into(x, prm, work[OUTPUTS:OUTPUTS + OUTPUT_SIZE])
+    return status
 
 
 @njit(cache=True, error_model="numpy")
