@@ -7,6 +7,7 @@ its parameters, its initial state and its own state checks.
 """
 from __future__ import annotations
 
+import ctypes
 import math
 from types import ModuleType
 from typing import Mapping, Sequence
@@ -72,10 +73,11 @@ class KernelPlant:
         # the outputs are views of it, so a step allocates nothing
         self._work = np.zeros(kernel.WORK_SIZE)
         self._state = self._work[:kernel.STATE_SIZE]
-        self._inputs = self._work[kernel.INPUTS:kernel.INPUTS + kernel.INPUT_SIZE]
+        # the inputs slot as a ctypes array: assigning a sequence to it checks its length and
+        # converts to float as a numpy slice assignment does, in a third of the time
+        self._inputs = (ctypes.c_double * kernel.INPUT_SIZE).from_buffer(self._work, kernel.INPUTS * 8)
         self._outputs = self._work[kernel.OUTPUTS:kernel.OUTPUTS + kernel.OUTPUT_SIZE].view()
         self._outputs.flags.writeable = False
-        self._input_count = kernel.INPUT_SIZE
         self._advance = kernel.advance
         self._step_given = self._step_rounded = math.nan  # the last dt given to `step`, and its rounding
         self.reset()
@@ -139,11 +141,9 @@ class KernelPlant:
                 raise ValueError(f"step size dt must be finite and >= 0, got {dt!r}")
             self._step_given, self._step_rounded = dt, quantise_time(dt)
         try:
-            if len(inputs) != self._input_count:  # (a single number would fill every input)
-                raise ValueError
             self._inputs[:] = inputs
         except (TypeError, ValueError):
-            raise ValueError(f"expected {self._input_count} numbers for the inputs {self.input_names}, "
+            raise ValueError(f"expected {len(self.input_names)} numbers for the inputs {self.input_names}, "
                              f"got {inputs!r}") from None
         status = self._advance(self._work, self._step_rounded, self._vector)
         if status or self._last_status:

@@ -14,6 +14,7 @@ noise sample is held over its own sample period, so the result is exact for any 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import control
@@ -112,6 +113,9 @@ class LinkModel:
         self._noise = _ZohCache(noise)
         self._plant_c = np.asarray(plant.C, float)[0]
         self._noise_c = np.asarray(noise.C, float)[0]
+        self._step_given = math.nan  # the last dt given to `step`, its rounding and its ZOH matrices
+        self._step_rounded = math.nan
+        self._step_matrices = None
         self.reset()
 
     def reset(self) -> None:
@@ -130,15 +134,19 @@ class LinkModel:
 
     def clamp_voltage(self, voltage: float) -> float:
         """Valve command clamped to [voltage_min, voltage_max] [V]; NaN/inf are refused."""
-        if not np.isfinite(voltage):
+        if not math.isfinite(voltage):
             raise ValueError(f"valve_voltage is not finite: {voltage!r}")
         return min(max(voltage, self.parameters.voltage_min), self.parameters.voltage_max)
 
     def step(self, dt: float, voltage: float) -> float:
         """Advance by `dt` [s] with `voltage` [V] held; return the angle [deg] at the end."""
-        dt = quantise_time(dt)
+        if dt != self._step_given:  # the same step every time in a co-simulation: looked up once
+            self._step_given = dt
+            self._step_rounded = quantise_time(dt)
+            self._step_matrices = self._plant.matrices(dt)
+        dt = self._step_rounded
         deviation = self.clamp_voltage(voltage) - self.parameters.voltage_centre
-        a, b = self._plant.matrices(dt)
+        a, b = self._step_matrices
         self.plant_state = a @ self.plant_state + b * deviation
         if self.parameters.noise_enabled:
             self._advance_noise(dt)

@@ -33,6 +33,7 @@ Example
 """
 from __future__ import annotations
 
+import math
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -52,6 +53,12 @@ SENSOR_PARAMETERS = (
 SEED_PARAMETER = "sensor_seed"
 #: names of every sensor parameter
 SENSOR_PARAMETER_NAMES = tuple(p.name for p in SENSOR_PARAMETERS) + (SEED_PARAMETER,)
+
+
+def _nearest_integer(value: float) -> float:
+    """`numpy.rint` of one float: the nearest integer, ties to even, the sign kept (also that of
+    a zero result); a non-finite value is returned as it is."""
+    return math.copysign(round(value), value) if math.isfinite(value) else value
 
 
 class Sensors:
@@ -84,9 +91,14 @@ class Sensors:
         self.angle_resolution = values["angle_resolution"]
         self.pressure_noise_std = values["pressure_noise_std"]
         self.seed = int(seed)
-        self._angles = np.array([i for i, n in enumerate(output_names) if n.endswith("_angle")], dtype=np.intp)
-        self._pressures = np.array([i for i, n in enumerate(output_names) if n.endswith("_pressure")],
-                                   dtype=np.intp)
+        self._angles = tuple(i for i, n in enumerate(output_names) if n.endswith("_angle"))
+        pressures = tuple(i for i, n in enumerate(output_names) if n.endswith("_pressure"))
+        # the noisy outputs in the order of their draws (angles, then pressures), each with its
+        # standard deviation
+        self._noisy = ((self._angles if self.angle_noise_std > 0.0 else ())
+                       + (pressures if self.pressure_noise_std > 0.0 else ()))
+        self._noise_scales = tuple(self.angle_noise_std if i in self._angles else self.pressure_noise_std
+                                   for i in self._noisy)
         #: whether the measurement differs from the true outputs at all
         self.active = any(v > 0.0 for v in values.values())
         self.reset()
@@ -103,17 +115,25 @@ class Sensors:
         self._rng = np.random.default_rng(self.seed)
 
     def measure(self, outputs: Sequence[float]) -> np.ndarray:
-        """One sample of the sensors: the measured outputs for the true `outputs` (a new array)."""
+        """One sample of the sensors: the measured outputs for the true `outputs` (a new array).
+
+        The few values are worked on as Python floats (the same IEEE operations as numpy's
+        element-wise ones, without its per-call cost): one draw of standard normals per
+        sample, angles first, then pressures.
+        """
         measured = np.array(outputs, dtype=np.float64)
         if not self.active:
             return measured
-        if self.angle_noise_std > 0.0:
-            measured[self._angles] += self.angle_noise_std * self._rng.standard_normal(self._angles.size)
-        if self.pressure_noise_std > 0.0:
-            measured[self._pressures] += self.pressure_noise_std * self._rng.standard_normal(self._pressures.size)
-        if self.angle_resolution > 0.0:
-            measured[self._angles] = np.round(measured[self._angles] / self.angle_resolution) * self.angle_resolution
-        return measured
+        values = measured.tolist()
+        if self._noisy:
+            draws = self._rng.standard_normal(len(self._noisy)).tolist()
+            for i, scale, draw in zip(self._noisy, self._noise_scales, draws):
+                values[i] += scale * draw
+        resolution = self.angle_resolution
+        if resolution > 0.0:
+            for i in self._angles:
+                values[i] = _nearest_integer(values[i] / resolution) * resolution
+        return np.array(values)
 
     def get_state(self) -> dict:
         """The noise generator's state (JSON-compatible)."""
