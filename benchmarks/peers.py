@@ -13,8 +13,8 @@ Hosts, each run in its own process on the same FMUs and the same exported SSP ar
   skipped with a line saying why when ecospy is not importable;
 - ``simulate-ssp``: ``fmpy.ssp.simulate_ssp`` on the SSP archive (its loop time includes its set-up);
 - ``floor``: the no-FMI floor, the same closed loop over the pure cores
-  (`fmus.pd_ff_pwm.cascade.PdFfPwmController` and `fmus.pam_plant.spring_gear_arm.SpringGearArm`),
-  no FMI, no recording.
+  (`fmus.pd_ff_pwm.cascade.PdFfPwmController` and `fmus.pam_plant.spring_gear_arm.SpringGearArm`
+  through its allocation-free ``step_in_place``, as the plant FMU calls it), no FMI, no recording.
 
 Per host: loop time (wall clock and CPU time of the process: on a loaded machine the CPU time
 is the steadier figure) and whole-process time (interpreter start to exit, measured by the
@@ -63,11 +63,12 @@ def worker_floor(system):
     arm = SpringGearArm(dict(system.components["plant"].parameters))
     h = system.components["plant"].step
     n = int(round(system.stop_time / h))
+    step = getattr(arm, "step_in_place", arm.step)  # (a checkout before it has `step` only)
     y = arm.outputs().tolist()
     start = _clock()
     for k in range(n):  # Gauss-Seidel, controller first, as the scenario
         duties = controller.step((y[0], y[1]), (y[4], y[5])).duties
-        y = arm.step(k * h, h, duties).tolist()
+        y = step(k * h, h, duties).tolist()
     wall, cpu = _since(start)
     return wall, cpu, [y[0], y[1], y[4], y[5]]
 

@@ -216,3 +216,26 @@ def test_diverging_step_raises_and_keeps_the_state(plant, inputs, rate_index):
     with pytest.raises(FloatingPointError, match="non-finite"):
         arm.step(0.0, 0.005, inputs)
     assert np.array_equal(arm.get_state(), state)
+
+
+@pytest.mark.parametrize("plant, inputs, dt", [
+    (lambda: AntagonisticArm("calibrated"), [5.4, 4.7], 0.01),
+    (lambda: SpringGearArm(), [0.6, 0.0, 0.0, 0.35], 0.005),
+])
+def test_step_in_place_is_step_without_the_copy_and_a_copied_core_runs_on_alone(plant, inputs, dt):
+    import copy
+
+    arm, reference = plant(), plant()
+    live = arm.step_in_place(0.0, dt, inputs)
+    first = reference.step(0.0, dt, inputs)
+    assert live.tolist() == first.tolist() and not live.flags.writeable
+    twin = copy.deepcopy(arm)
+    for k in range(1, 6):
+        assert arm.step_in_place(k * dt, dt, inputs[::-1]) is live     # the core's own vector, overwritten
+        assert twin.step(k * dt, dt, inputs[::-1]).tolist() == live.tolist()
+        assert reference.step(k * dt, dt, inputs[::-1]).tolist() == live.tolist()
+    assert first.tolist() != live.tolist()                              # what `step` returned stays its own
+    with pytest.raises(ValueError, match="numbers for the inputs"):
+        arm.step_in_place(0.0, dt, inputs[:-1])
+    with pytest.raises(ValueError, match="numbers for the inputs"):
+        arm.step(0.0, dt, 0.5)

@@ -86,3 +86,10 @@ def test_the_rig_emulator_measures_through_the_same_sensors():
         measured, true = rig.step(0.005, (6.0, 5.0)), plain.step(0.005, (6.0, 5.0))
     assert measured[0] == round(true[0] / count) * count and measured[0] > 10 * count
     assert measured[4:] == true[4:]
+
+
+def test_quantisation_rounds_as_numpy_rint_ties_to_even_and_keeps_the_sign_of_zero():
+    sensors = Sensors(NAMES, angle_resolution=1.0)
+    for angle in (-0.3, -0.5, 0.5, 1.5, 2.5, -2.5, -0.0, 0.0, 2.0**53 + 2.0, -1e-300):
+        measured = sensors.measure([angle, angle, 0.0, 0.0, 0.0, 0.0])
+        assert measured[:2].view(np.uint64).tolist() == [np.rint(angle).view(np.uint64)] * 2, angle

@@ -72,6 +72,16 @@ class KernelPlant:
         # the one vector the kernel's `advance` reads and writes; the state, the inputs and
         # the outputs are views of it, so a step allocates nothing
         self._work = np.zeros(kernel.WORK_SIZE)
+        self._bind_work()
+        self._step_given = self._step_rounded = math.nan  # the last dt given to `step`, and its rounding
+        self.reset()
+        self._inputs[:] = idle_inputs
+        self._advance(self._work, 0.0, self._vector)
+        kernel.derivatives(self._state, idle_inputs, self._vector)
+
+    def _bind_work(self) -> None:
+        """Make the state, inputs and outputs views of `_work` (at creation and after a copy)."""
+        kernel = self.kernel
         self._state = self._work[:kernel.STATE_SIZE]
         # the inputs slot as a ctypes array: assigning a sequence to it checks its length and
         # converts to float as a numpy slice assignment does, in a third of the time
@@ -79,11 +89,17 @@ class KernelPlant:
         self._outputs = self._work[kernel.OUTPUTS:kernel.OUTPUTS + kernel.OUTPUT_SIZE].view()
         self._outputs.flags.writeable = False
         self._advance = kernel.advance
-        self._step_given = self._step_rounded = math.nan  # the last dt given to `step`, and its rounding
-        self.reset()
-        self._inputs[:] = idle_inputs
-        self._advance(self._work, 0.0, self._vector)
-        kernel.derivatives(self._state, idle_inputs, self._vector)
+
+    def __getstate__(self) -> dict:
+        """For copy and pickle: everything but the views of `_work` (rebuilt on restore)."""
+        state = dict(self.__dict__)
+        for name in ("_state", "_inputs", "_outputs", "_advance"):
+            del state[name]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_work()
 
     @property
     def parameters(self) -> dict[str, float]:

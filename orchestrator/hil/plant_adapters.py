@@ -72,9 +72,9 @@ class _ArmCoreAdapter:
         return tuple(float(value) for value in self.sensors.measure(self.core.reset()))
 
     def step(self, dt: float, inputs: Sequence[float]) -> tuple[float, ...]:
-        outputs = self.core.step(self.time, dt, inputs)
+        outputs = self.core.step_in_place(self.time, dt, inputs)
         self.time += dt
-        return tuple(float(value) for value in self.sensors.measure(outputs))
+        return tuple(self.sensors.measure(outputs).tolist())
 
 
 class AntagonisticArmAdapter(_ArmCoreAdapter):
