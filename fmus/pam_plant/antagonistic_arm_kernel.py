@@ -153,7 +153,7 @@ def derivatives_into(x, voltages, prm, dx):
     """Write dx/dt of the 12 states into `dx` for valve voltages held at `voltages` [V].
 
     Inlined into its callers (`advance` calls it four times per RK4 sub-step; a call
-    of its own costs about a tenth of the step).
+    of its own, with its arrays passed field by field, costs about a tenth of the step).
     """
     tau1 = _joint_rates_and_torque(0, x, voltages[0], prm, dx)
     tau2 = _joint_rates_and_torque(1, x, voltages[1], prm, dx)
@@ -233,13 +233,14 @@ def advance(work, dt, prm):
     k4 = work[STAGES + 3 * STATE_SIZE:STAGES + 4 * STATE_SIZE]
     stage = work[STAGES + 4 * STATE_SIZE:STAGES + 5 * STATE_SIZE]
     for _ in range(n):
-        derivatives_into(x, voltages, prm, k1)
-        rk4_stage(x, k1, 0.5 * h, stage)
-        derivatives_into(stage, voltages, prm, k2)
-        rk4_stage(x, k2, 0.5 * h, stage)
-        derivatives_into(stage, voltages, prm, k3)
-        rk4_stage(x, k3, h, stage)
-        derivatives_into(stage, voltages, prm, k4)
+        # the four stages in one loop, so that `derivatives_into` is inlined once (four
+        # copies would add half to the compile time): k_s = f(point_s), point_1 = x,
+        # point_s+1 = x + (h/2, h/2, h)_s k_s
+        for s in range(4):
+            k = work[STAGES + s * STATE_SIZE:STAGES + (s + 1) * STATE_SIZE]
+            derivatives_into(x if s == 0 else stage, voltages, prm, k)
+            if s < 3:
+                rk4_stage(x, k, h if s == 2 else 0.5 * h, stage)
         rk4_update(x, k1, k2, k3, k4, h)
     if not all_finite(x):
         x[:] = start

@@ -165,7 +165,7 @@ def derivatives_into(x, valves, prm, coefficients, dx):
     one PAM open together, both flows act (two independent 2/2 valves).
 
     Inlined into its callers (`advance` calls it four times per RK4 sub-step; a call
-    of its own costs about a tenth of the step).
+    of its own, with its arrays passed field by field, costs about a tenth of the step).
     """
     acc1, acc2, eps1, slope1, eps2, slope2 = _dynamics(x, prm, coefficients)
     p_supply = prm[SUPPLY]
@@ -280,13 +280,14 @@ def advance(work, dt, prm):
         n = substep_count(segment, max_step)
         h = segment / n if n > 0 else 0.0
         for _ in range(n):
-            derivatives_into(x, valves, prm, coefficients, k1)
-            rk4_stage(x, k1, 0.5 * h, stage)
-            derivatives_into(stage, valves, prm, coefficients, k2)
-            rk4_stage(x, k2, 0.5 * h, stage)
-            derivatives_into(stage, valves, prm, coefficients, k3)
-            rk4_stage(x, k3, h, stage)
-            derivatives_into(stage, valves, prm, coefficients, k4)
+            # the four stages in one loop, so that `derivatives_into` is inlined once (four
+            # copies would add half to the compile time): k_s = f(point_s), point_1 = x,
+            # point_s+1 = x + (h/2, h/2, h)_s k_s
+            for s in range(4):
+                k = work[STAGES + s * ODE_SIZE:STAGES + (s + 1) * ODE_SIZE]
+                derivatives_into(x if s == 0 else stage, valves, prm, coefficients, k)
+                if s < 3:
+                    rk4_stage(x, k, h if s == 2 else 0.5 * h, stage)
             rk4_update(x, k1, k2, k3, k4, h)
         if last:
             x[PHASE] = phase + segment
