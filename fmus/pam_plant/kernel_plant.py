@@ -12,6 +12,7 @@ import math
 from types import ModuleType
 from typing import Mapping, Sequence
 
+import numba
 import numpy as np
 
 from fmus.common.input_limits import CLAMPED_SHIFT, DIVERGED
@@ -76,8 +77,9 @@ class KernelPlant:
         self._step_given = self._step_rounded = math.nan  # the last dt given to `step`, and its rounding
         self.reset()
         self._inputs[:] = idle_inputs
-        self._advance(self._work, 0.0, self._vector)
+        kernel.advance(self._work, 0.0, self._vector)
         kernel.derivatives(self._state, idle_inputs, self._vector)
+        self._advance = self._compiled_advance()
 
     def _bind_work(self) -> None:
         """Make the state, inputs and outputs views of `_work` (at creation and after a copy)."""
@@ -88,7 +90,19 @@ class KernelPlant:
         self._inputs = (ctypes.c_double * kernel.INPUT_SIZE).from_buffer(self._work, kernel.INPUTS * 8)
         self._outputs = self._work[kernel.OUTPUTS:kernel.OUTPUTS + kernel.OUTPUT_SIZE].view()
         self._outputs.flags.writeable = False
-        self._advance = kernel.advance
+
+    def _compiled_advance(self):
+        """The kernel's ``advance`` compiled for this plant's argument types, called without
+        numba's per-call type dispatch (about 150 ns, a fortieth of a spring-gear step); the
+        dispatcher itself if that entry point is not there (another numba version).
+
+        Only ever called with the plant's own work vector, a float and its parameter vector:
+        exactly the types it was compiled for.
+        """
+        dispatcher = self.kernel.advance
+        types = (numba.typeof(self._work), numba.float64, numba.typeof(self._vector))
+        compiled = getattr(dispatcher, "overloads", {}).get(types)
+        return getattr(compiled, "entry_point", dispatcher)
 
     def __getstate__(self) -> dict:
         """For copy and pickle: everything but the views of `_work` (rebuilt on restore)."""
@@ -100,6 +114,7 @@ class KernelPlant:
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._bind_work()
+        self._advance = self._compiled_advance()
 
     @property
     def parameters(self) -> dict[str, float]:
