@@ -4,6 +4,13 @@
 state, and implements reset, stepping (with the input-fault record a wrapper logs),
 state access and the energy/volume queries. A plant core derives from it and adds
 its parameters, its initial state and its own state checks.
+
+A step allocates nothing: the state, the inputs and the outputs live in one work vector
+that the kernel's ``advance`` reads and writes, scratch included. `step` returns a copy of
+the outputs; `step_in_place`, which the FMU wrappers call, returns the work vector's own
+output view. What remains of a spring-gear step is mostly the physics: on the flagship's
+duties about 22 right-hand-side evaluations per 5 ms step, whose sines, cosines and tanh
+(glibc's libm) are about 60 % of the compiled time.
 """
 from __future__ import annotations
 
