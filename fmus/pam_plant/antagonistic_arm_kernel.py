@@ -234,7 +234,7 @@ def advance(work, dt, prm):
     stage = work[STAGES + 4 * STATE_SIZE:STAGES + 5 * STATE_SIZE]
     for _ in range(n):
         # the four stages in one loop, so that `derivatives_into` is inlined once (four
-        # copies would add half to the compile time): k_s = f(point_s), point_1 = x,
+        # copies would add a third to the compile time): k_s = f(point_s), point_1 = x,
         # point_s+1 = x + (h/2, h/2, h)_s k_s
         for s in range(4):
             k = work[STAGES + s * STATE_SIZE:STAGES + (s + 1) * STATE_SIZE]
