@@ -11,7 +11,6 @@ from numba.extending import register_jitable
 #: integration produced a non-finite state (the state was put back as before the call)
 CLAMPED_SHIFT = 8
 DIVERGED = 1 << 16
-INPUT_MASK = (1 << CLAMPED_SHIFT) - 1
 
 
 @register_jitable
