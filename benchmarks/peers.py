@@ -180,13 +180,17 @@ def worker_libcosim(system, ssp):
 def worker_ecos(system, ssp):
     from ecospy import EcosLib, EcosSimulation
 
-    from orchestrator.interop.ssp import parameter_set_name
+    try:
+        from orchestrator.interop.ssp import parameter_set_name
+        parameter_set = parameter_set_name(system)
+    except ImportError:  # a checkout from before the SSP exports named their parameter set
+        parameter_set = None  # (Ecos then runs the FMUs' defaults: timing only, the outputs differ)
 
     h = system.components["plant"].step
     EcosLib.set_log_level("warn")
     simulation = EcosSimulation(step_size=h, ssp_path=str(ssp))
     try:
-        if not simulation.init(parameter_set=parameter_set_name(system)):
+        if not simulation.init(parameter_set=parameter_set):
             raise RuntimeError(f"Ecos could not initialise {ssp.name}: {EcosLib.get_last_error()}")
         n = int(round(system.stop_time / h))
         start = _clock()
