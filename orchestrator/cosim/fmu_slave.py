@@ -254,7 +254,8 @@ class FmuSlave(Slave):
     # ------------------------------------------------------------------ Slave interface
     def stepper(self, source: np.ndarray, input_index: np.ndarray, outputs: np.ndarray, typed=()):
         """The raw FMI calls on preallocated buffers (see `Slave.stepper`): the inputs are
-        gathered straight into the ctypes input buffers, fmi2GetReal (fmi2GetInteger,
+        gathered straight into the ctypes input buffers (or, when they are consecutive in
+        `source`, set from `source` itself), fmi2GetReal (fmi2GetInteger,
         fmi2GetBoolean) writes into the master's vectors, and a step allocates nothing
         (but for String signals, which are decoded into str objects)."""
         check_stepper_arguments(self, source, input_index, outputs, typed)
@@ -268,10 +269,17 @@ class FmuSlave(Slave):
         out_vr, out_buf = self._out_vr, self._out_buf
         double = ctypes.c_double
         fail, take = self._raise_status, source.take
+        # inputs that are consecutive in the master's vector are set straight from it (no gathering)
+        first = int(input_index[0]) if n_in else 0
+        if (n_in and source.flags.c_contiguous and source.ndim == 1
+                and np.array_equal(input_index, np.arange(first, first + n_in))):
+            in_buf = ctypes.c_void_p(source.ctypes.data + source.itemsize * first)
+            input_index = None
         if not typed:
             def step(t: float, h: float) -> None:
                 if n_in:
-                    take(input_index, out=in_view)
+                    if input_index is not None:
+                        take(input_index, out=in_view)
                     if (status := set_real(component, in_vr, in_count, in_buf)) > 1:
                         fail("fmi2SetReal", status, t)
                 if (status := do_step(component, double(t), double(h), 1)) > 1:  # 1: fmi2Boolean (int)
@@ -286,7 +294,8 @@ class FmuSlave(Slave):
 
         def step(t: float, h: float) -> None:
             if n_in:
-                take(input_index, out=in_view)
+                if input_index is not None:
+                    take(input_index, out=in_view)
                 if (status := set_real(component, in_vr, in_count, in_buf)) > 1:
                     fail("fmi2SetReal", status, t)
             for set_typed in setters:
