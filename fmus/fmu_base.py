@@ -462,6 +462,18 @@ class PamFmuBase(Fmi2Slave):
         self._pull_inputs = _one_call([f for f in pulls if f is not None])
         self._push_outputs = _one_call([f for f in pushes if f is not None])
         self._store = True
+        self._step_function = self._step_from_binary  # kept alive here: the binary borrows it
+        self._binary.set_step_function(self._step_function)
+
+    def _step_from_binary(self, current_time: float, step_size: float) -> int:
+        """`do_step` as the FMU's binary calls it: 0 accepted, 1 refused, plus 2 when messages
+        were logged (pythonfmu's binary hands them to the host). Never raises."""
+        try:
+            refused = 0 if self.do_step(current_time, step_size) else 1
+        except Exception as error:  # a bug of this layer: refuse the step, never crash the host
+            self._call_failed(f"doStep at t = {current_time!r} s failed: {type(error).__name__}: {error}")
+            refused = 1
+        return refused | (2 if self.log_queue else 0)
 
     def exit_initialization_mode(self):
         if self._initialized or self._failure is not None:

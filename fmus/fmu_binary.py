@@ -6,6 +6,8 @@ things pythonfmu 0.7 lacks:
 
 - `FmuBinary.flag_error`: the FMI call in progress returns ``fmi2Error`` (pythonfmu itself
   can only say OK, Discard or Fatal);
+- `FmuBinary.set_step_function`: ``fmi2DoStep`` calls the slave's step directly, one Python
+  call instead of pythonfmu's (which also builds its log-buffer strings on every call);
 - `FmuBinary.attach_store`: stores of the variables' values in C memory, from which the
   binary serves fmi2GetReal/Integer/Boolean/String and into which it writes fmi2SetReal of
   Real inputs without calling Python. The slave reads its inputs from the store when a
@@ -116,6 +118,16 @@ class FmuBinary:
         self._detach = library.pamcosim_detach
         self._detach.restype = None
         self._detach.argtypes = ()
+        self._set_step = library.pamcosim_set_step_function
+        self._set_step.restype = ctypes.c_int
+        self._set_step.argtypes = (ctypes.py_object,)
+
+    def set_step_function(self, step: Callable[[float, float], int]) -> bool:
+        """Let the binary's fmi2DoStep call `step(t, h)` directly (one Python call per step,
+        not pythonfmu's): it returns 1 to refuse the step, plus 2 when it logged messages.
+        The caller keeps `step` alive while its stores are attached (the binary holds a
+        borrowed reference). False where the binary cannot call Python itself."""
+        return self._set_step(step) == 0
 
     def detach_stores(self) -> None:
         """Take back every store of the instance of the call in progress (all calls then go

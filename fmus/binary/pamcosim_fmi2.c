@@ -162,6 +162,12 @@ static struct {
     python_pointer_function this_thread_state;  /* PyGILState_GetThisThreadState */
     python_int_function gil_ensure;             /* PyGILState_Ensure (returns an enum) */
     python_pointer_function save_thread;        /* PyEval_SaveThread */
+    /* for the slave's step function (see fmi2DoStep) */
+    void (*gil_release)(int);                                 /* PyGILState_Release */
+    void *(*call_function)(void *callable, const char *format, ...); /* PyObject_CallFunction */
+    long (*as_long)(void *);                                  /* PyLong_AsLong */
+    void (*decref)(void *);                                   /* Py_DecRef */
+    void (*clear_error)(void);                                /* PyErr_Clear */
 } python;
 static pthread_once_t python_once = PTHREAD_ONCE_INIT;
 static _Thread_local int thread_state_kept;
@@ -172,6 +178,11 @@ static void find_python(void)
     *(void **)&python.this_thread_state = dlsym(RTLD_DEFAULT, "PyGILState_GetThisThreadState");
     *(void **)&python.gil_ensure = dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
     *(void **)&python.save_thread = dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
+    *(void **)&python.gil_release = dlsym(RTLD_DEFAULT, "PyGILState_Release");
+    *(void **)&python.call_function = dlsym(RTLD_DEFAULT, "PyObject_CallFunction");
+    *(void **)&python.as_long = dlsym(RTLD_DEFAULT, "PyLong_AsLong");
+    *(void **)&python.decref = dlsym(RTLD_DEFAULT, "Py_DecRef");
+    *(void **)&python.clear_error = dlsym(RTLD_DEFAULT, "PyErr_Clear");
 }
 
 static void keep_thread_state(void)
@@ -209,6 +220,9 @@ typedef struct {
     size_t n_references;              /* value references 0 .. n_references-1 (0: no store yet) */
     Store store[N_TYPES];
     int inputs_pending;               /* Real inputs set in the store that the slave has not read */
+    void *step_function;              /* the slave's step (a Python callable it keeps alive), or NULL */
+    fmi2CallbackFunctions host;       /* the host's callbacks, for this layer's own messages */
+    char *name;                       /* the instance name */
 } Instance;
 
 /* the instance whose call is running on this thread (the slave asks for it) */
@@ -284,6 +298,7 @@ static void detach(Instance *instance)
         free_store(&instance->store[type], type);
     instance->n_references = 0;
     instance->inputs_pending = 0;
+    instance->step_function = NULL;
 }
 
 /* a forwarded call: `call` is an expression of `inner` */
@@ -388,6 +403,21 @@ API void pamcosim_detach(void)
         detach(current_call);
 }
 
+/* The slave's step for fmi2DoStep, called directly instead of through pythonfmu's binary:
+ * a Python callable (t [s], h [s]) -> int, bit 0 set when the step is refused (fmi2Discard),
+ * bit 1 set when it logged messages (pythonfmu's binary then passes them to the host). The
+ * slave keeps the callable alive while its store is attached. Returns 0, or -1 where the
+ * Python C API is not found in the process (fmi2DoStep then goes through pythonfmu). */
+API int pamcosim_set_step_function(void *callable)
+{
+    pthread_once(&python_once, find_python);
+    if (current_call == NULL || !python.gil_ensure || !python.gil_release || !python.call_function
+        || !python.as_long || !python.decref || !python.clear_error)
+        return -1;
+    current_call->step_function = callable;
+    return 0;
+}
+
 /* The values of one type's store (for the slave's doStep), NULL outside a call. */
 API void *pamcosim_store(int type)
 {
@@ -420,6 +450,9 @@ API fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi
     Instance *instance = calloc(1, sizeof *instance);
     if (instance == NULL)
         return NULL;
+    if (functions != NULL)
+        instance->host = *functions;
+    instance->name = strdup(instanceName != NULL ? instanceName : "");
     Instance *outer = current_call;
     current_call = instance;
     keep_thread_state();
@@ -429,6 +462,7 @@ API fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi
     keep_thread_state(); /* the first instantiate of a process has just started Python */
     if (instance->inner == NULL) {
         detach(instance);
+        free(instance->name);
         free(instance);
         return NULL;
     }
@@ -446,6 +480,7 @@ API void fmi2FreeInstance(fmi2Component c)
     backend.free_instance(instance->inner);
     current_call = outer;
     detach(instance);
+    free(instance->name);
     free(instance);
 }
 
@@ -600,13 +635,42 @@ API fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueRefe
     FORWARD(c, backend.get_real_output_derivatives(inner, vr, nvr, order, value), 1, 0);
 }
 
-/* the slave reads the inputs from the store and writes its outputs into it (fmus/fmu_base.py) */
+/* the slave reads the inputs from the store and writes its outputs into it (fmus/fmu_base.py);
+ * with a step function, the step is one Python call made here */
 API fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                           fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     Instance *instance = (Instance *)c;
     if (instance != NULL)
         instance->inputs_pending = 0;
+    if (instance != NULL && instance->step_function != NULL) {
+        keep_thread_state();
+        Instance *outer = current_call;
+        current_call = instance;
+        instance->error_flagged = 0;
+        int gil = python.gil_ensure();
+        void *result = python.call_function(instance->step_function, "dd", currentCommunicationPoint,
+                                            communicationStepSize);
+        long code = 1; /* a Python exception: the step is refused */
+        if (result != NULL) {
+            code = python.as_long(result);
+            python.decref(result);
+        }
+        if (result == NULL || code < 0) {
+            python.clear_error();
+            code = 1;
+            instance->error_flagged = 1;
+            if (instance->host.logger != NULL)
+                instance->host.logger(instance->host.componentEnvironment, instance->name, fmi2Error,
+                                      "logStatusError", "doStep at t = %.17g s: the slave's step raised a Python "
+                                      "exception (cleared)", currentCommunicationPoint);
+        }
+        python.gil_release(gil);
+        if (code & 2) /* pythonfmu's binary hands the logged messages to the host with any call */
+            backend.get_real(instance->inner, NULL, 0, NULL);
+        current_call = outer;
+        return worst(code & 1 ? fmi2Discard : fmi2OK, instance);
+    }
     FORWARD(c, backend.do_step(inner, currentCommunicationPoint, communicationStepSize,
                                noSetFMUStatePriorToCurrentPoint), 0, 0);
 }
