@@ -325,8 +325,8 @@ restores a saved FMU state. Invalid parameters make exitInitializationMode retur
 message naming the parameter. A non-finite input refuses the step with fmi2Discard without changing the
 state. The Linux binary <code>binaries/linux64/{e(md.coSimulation.modelIdentifier)}.so</code> is pam-cosim's
 C layer in front of pythonfmu's binary (<code>{e(md.coSimulation.modelIdentifier)}{e(BACKEND_SUFFIX)}</code>); it
-returns fmi2Error, which pythonfmu 0.7 cannot, and serves Real values from a store without calling
-Python. The Windows binary is pythonfmu's alone: there a caller's error is logged the same way but the
+returns fmi2Error, which pythonfmu 0.7 cannot, serves the variables' values from a store without calling
+Python, and calls the Python step directly. The Windows binary is pythonfmu's alone: there a caller's error is logged the same way but the
 call returns fmi2OK, and the error state refuses every doStep with fmi2Discard.</p>
 {default}
 <table><tr><th>name</th><th>causality</th><th>variability</th><th>type</th><th>unit</th><th>start</th>
