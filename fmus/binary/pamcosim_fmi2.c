@@ -2,9 +2,10 @@
  * The Linux binary of every pam-cosim FMU: a thin FMI 2.0 co-simulation layer in front of
  * pythonfmu's binary, which travels beside it in the FMU as <modelIdentifier>.pythonfmu.so.
  *
- * Every call is forwarded to pythonfmu's binary (which runs the Python slave), with three
- * things pythonfmu 0.7 cannot do by itself (the third, a Python thread state kept per host
- * thread, is described at `keep_thread_state`):
+ * Every call is forwarded to pythonfmu's binary (which runs the Python slave), with four
+ * things pythonfmu 0.7 cannot do by itself (the third, fmi2DoStep as one direct Python call,
+ * is described at pamcosim_set_step_function, the fourth, a Python thread state kept per
+ * host thread, at `keep_thread_state`):
  *
  * 1. fmi2Error. pythonfmu turns every Python exception into fmi2Fatal and has no way to
  *    return fmi2Error. The Python slave (fmus/fmu_base.py) reports a caller's error (an
