@@ -22,9 +22,10 @@ once, so each wrapper only declares its variables and forwards to its core:
   resets it or restores an FMU state saved before;
 - an instance whose initialisation failed logs the error there and
   ``exitInitializationMode`` returns ``fmi2Error``; every later ``doStep`` is refused;
-- Real values served by the FMU's binary from a store in C memory (`fmus.fmu_binary`):
-  the host's fmi2GetReal and fmi2SetReal of inputs cost no Python call; ``do_step`` reads
-  the inputs from the store and writes the outputs back;
+- values served by the FMU's binary from stores in C memory (`fmus.fmu_binary`): the
+  host's fmi2Get* of every type and fmi2SetReal of Real inputs cost no Python call;
+  ``do_step`` (which the binary calls directly) reads the inputs from the store and writes
+  the outputs back;
 - no heap corruption at process exit from pythonfmu's binary (`fmus.pythonfmu_exit`);
 - the contract checks of the Reference FMUs: a step that does not start where the last
   one ended, a step before initialisation or after ``terminate`` is refused as an illegal
@@ -105,7 +106,13 @@ def _one_call(functions: list) -> Callable[[], None]:
     """One function that calls every function of `functions` (none: does nothing)."""
     if len(functions) == 1:
         return functions[0]
-    return lambda: [f() for f in functions] and None
+    functions = tuple(functions)
+
+    def call_each() -> None:
+        for function in functions:
+            function()
+
+    return call_each
 
 
 _CAUSALITY = {c.name: c for c in Fmi2Causality}
@@ -153,9 +160,9 @@ class PamFmuBase(Fmi2Slave):
         self._warned_long_step = False
         # run pythonfmu's exit-time reset while its object is alive (fmus.pythonfmu_exit)
         pythonfmu_exit.register(fmu_binary.backend_path(self.resources, type(self).__name__))
-        #: the FMU's own binary when this instance runs under it, and the Real store it serves
+        #: the FMU's own binary when this instance runs under it
         self._binary = fmu_binary.open_binary(self.resources, type(self).__name__)
-        self._store = False  # True once the binary serves values from its stores (`_attach_store`)
+        self._stores_attached = False  # True once the binary serves values from its stores (`_attach_store`)
 
     # ------------------------------------------------------------------ registration
     def add_real(self, name: str, causality: str, unit: str, description: str, *,
@@ -430,7 +437,7 @@ class PamFmuBase(Fmi2Slave):
         if self._initialized:
             self._refuse_call("Illegal call sequence: enterInitializationMode after exitInitializationMode")
             return
-        if self._binary is not None and not self._store:
+        if self._binary is not None and not self._stores_attached:
             self._attach_store()
 
     def _attach_store(self) -> None:
@@ -461,7 +468,7 @@ class PamFmuBase(Fmi2Slave):
             pushes.append(store.dynamic_writer(self, [table[vr] for vr in dynamic], self._plain_get))
         self._pull_inputs = _one_call([f for f in pulls if f is not None])
         self._push_outputs = _one_call([f for f in pushes if f is not None])
-        self._store = True
+        self._stores_attached = True
         self._step_function = self._step_from_binary  # kept alive here: the binary borrows it
         self._binary.set_step_function(self._step_function)
 
@@ -493,7 +500,7 @@ class PamFmuBase(Fmi2Slave):
         self._terminated = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self._store:
+        if self._stores_attached:
             self._pull_inputs()  # the Real inputs as the host set them through the binary's store
         time = self._time
         # the contract checks in one condition (NaN fails every comparison); `_refused_step`
@@ -505,7 +512,7 @@ class PamFmuBase(Fmi2Slave):
             accepted = self.step(current_time, step_size)
         except Exception as error:
             accepted = self.error(f"doStep at t = {current_time!r} s failed: {type(error).__name__}: {error}")
-        if self._store:
+        if self._stores_attached:
             self._push_outputs()  # whatever the step changed, before it is accepted or refused
         if accepted is False:
             return False

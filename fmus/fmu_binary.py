@@ -89,7 +89,8 @@ class Store:
         their references are in `plain`, else through their getters; None without any."""
         if not variables:
             return None
-        pack, offset = struct.Struct(f"={len(variables)}{self._format}").pack_into, struct.calcsize(self._format) * self._n_inputs
+        pack = struct.Struct(f"={len(variables)}{self._format}").pack_into
+        offset = struct.calcsize(self._format) * self._n_inputs
         buffer = self._view(self._n_inputs + len(variables))
         if all(var.value_reference in plain for var in variables):
             read = attrgetter(*(var.local_name for var in variables))
