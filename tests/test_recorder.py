@@ -4,6 +4,7 @@ from __future__ import annotations
 import csv
 
 import numpy as np
+import pytest
 
 from orchestrator.cosim.recorder import Recorder
 from orchestrator.signals import Signal
@@ -38,3 +39,25 @@ def test_columns_are_the_written_rows_read_back_from_unnamed_files_in_the_run_fo
         rows = list(csv.reader(file))
     assert rows[0] == ["time [s]", "angle [deg]", "count [1]", "open [1]", "note [1]"]
     np.testing.assert_array_equal([float(r[1]) for r in rows[1:]], angles * (180.0 / np.pi))
+
+
+def test_the_writer_process_writes_the_text_formatting_in_the_master_would_and_names_a_failure(tmp_path):
+    """results.csv comes from the writer process: byte for byte the row format applied to the
+    values; a writer that cannot write its file makes close() raise an OSError naming it."""
+    signals = [Signal("angle", "rad", "deg", display_factor=180.0 / np.pi)]
+    recorder = Recorder(tmp_path / "results.csv", signals, block_rows=3)
+    values = [0.1, -2.5e-300, 1.0 / 3.0]
+    for i, value in enumerate(values):
+        recorder.block_time[i] = i * 0.005
+        recorder.row_values[i][:] = [value]
+    recorder.write_block(3)
+    recorder.close()
+    expected = "time [s],angle [deg]\n" + "".join(
+        "%.17g,%.17g\n" % (i * 0.005, value * (180.0 / np.pi)) for i, value in enumerate(values))
+    assert (tmp_path / "results.csv").read_text() == expected
+
+    blocked = tmp_path / "blocked"
+    (blocked / "results.csv").mkdir(parents=True)  # a folder where the file should be
+    recorder = Recorder(blocked / "results.csv", signals, block_rows=3)
+    with pytest.raises(OSError, match="results.csv"):
+        recorder.close()

@@ -1,10 +1,10 @@
 """Recorder: streams every recorded sample to ``results.csv`` while the run goes on.
 
 Rows are gathered in a preallocated block (filled in place by the master) and written and
-flushed every `block_rows` rows and when the run ends, so a run that stops at time t (an error, Ctrl-C) keeps every
-sample up to t. The text of results.csv is formatted and written by a process of its own
-(`orchestrator.cosim.csv_writer`), beside the master. Values are written in display units (deg, bar), named in the header as
-``name [unit]``. For the metrics and plots each numeric column is also kept in SI units, on
+flushed every `block_rows` rows and when the run ends, so a run that stops at time t (an error,
+Ctrl-C) keeps every sample up to t. The text of results.csv is formatted and written by a
+process of its own (`orchestrator.cosim.csv_writer`), beside the master. Values are written
+in display units (deg, bar), named in the header as ``name [unit]``. For the metrics and plots each numeric column is also kept in SI units, on
 disk (`ColumnFile`: an unnamed file in the run folder, read back as a memory map), so the
 memory of a run does not grow with its stop time; a metric reads only the columns it uses.
 
@@ -91,7 +91,6 @@ class Recorder:
                                                       for s in self.signals]) + "\n"
             grouped = [s for v in VECTORS for s in self.signals if s.vector == v]
             self._column_order = [0] + [1 + grouped.index(s) for s in self.signals]
-        self._closed = False
         self._writer = CsvWriterProcess(self.path, ",".join(header) + "\n", self._row_format)
 
     def write_block(self, rows: int) -> None:
@@ -121,11 +120,9 @@ class Recorder:
     def close(self) -> None:
         """Close results.csv (every row written is on disk when this returns); the recorded
         columns stay readable."""
-        if not self._closed:
-            self._closed = True
-            self._writer.close()
-            for column in self._real_files + [c for files in self._typed_files.values() for c in files]:
-                column.close()
+        self._writer.close()  # each of these does nothing when already closed
+        for column in self._real_files + [c for files in self._typed_files.values() for c in files]:
+            column.close()
 
     def time(self) -> np.ndarray:
         """The time of every row written so far [s]."""
