@@ -7,7 +7,9 @@ process that formats them with the row format and appends them to results.csv, f
 after every block. The text is exactly what formatting in the master would give: the same
 format applied to the same values.
 
-The child starts in a session of its own, so a Ctrl-C in the terminal or a signal to the
+The master's first blocks wait in a wide pipe (`PIPE_BYTES`) while the child's interpreter
+starts, so the start-up does not hold up the run's first steps. The child starts in a
+session of its own, so a Ctrl-C in the terminal or a signal to the
 master's process group does not stop it: it writes every block it received and ends when
 the master closes the pipe (`CsvWriterProcess.close`) or dies (end of file). It needs only
 the standard library: this file runs as a script in a fresh interpreter.
@@ -24,6 +26,19 @@ import sys
 from pathlib import Path
 
 _LENGTH = struct.Struct("<Q")
+#: bytes the pipe to the writer holds (Linux's default limit for a process): the master's
+#: first blocks wait there while the writer's interpreter starts, instead of the master
+PIPE_BYTES = 1 << 20
+
+
+def _widen(pipe) -> None:
+    """Let `pipe` hold `PIPE_BYTES` where the platform allows it (else keep its size)."""
+    try:
+        import fcntl
+
+        fcntl.fcntl(pipe.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+    except (ImportError, AttributeError, OSError):
+        pass
 
 
 class CsvWriterProcess:
@@ -31,8 +46,10 @@ class CsvWriterProcess:
 
     def __init__(self, path: Path, header: str, row_format: str):
         self.path = Path(path)
-        self._process = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), str(self.path)],
+        # -I -S: a bare interpreter (the standard library is all it needs) starts faster
+        self._process = subprocess.Popen([sys.executable, "-I", "-S", str(Path(__file__).resolve()), str(self.path)],
                                          stdin=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+        _widen(self._process.stdin)
         self._send((header, row_format))
 
     def _send(self, message) -> None:
