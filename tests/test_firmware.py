@@ -237,8 +237,14 @@ def test_line_faults_end_the_firmware_in_the_loop_run_in_the_safe_state(fmu_dir,
     with fault `stall` within its limit, and the firmware's watchdog puts the rig in its
     safe state (inlets closed, exhausts open) by itself."""
     env = dict(os.environ, PAMCOSIM_FMU_DIR=str(fmu_dir))
-    rig = FirmwareRig(firmware_build, rig_rt_priority_args, "--watchdog-periods", "4", "--corrupt", "0.02",
-                      "--drop", "0.02", "--seed", "5", "--stall-after", "1.0")
+    # Each rate acts on every frame in both directions, so a COMMAND/TELEMETRY exchange is
+    # lost with p = 1 - 0.995**4 = 2.0 %: about 2 lost attempts in the master's 100-step window
+    # against its limit of 10, which leaves room for replies a busy machine delivers late
+    # (at 2 % per rate the injected losses alone pass that limit in most 3 s runs). Over the
+    # ~1200 frames before the stall about 6 of each kind are injected, so both counts are
+    # above zero.
+    rig = FirmwareRig(firmware_build, rig_rt_priority_args, "--watchdog-periods", "4", "--corrupt", "0.005",
+                      "--drop", "0.005", "--seed", "5", "--stall-after", "3.0")
     try:
         hil = run_cli("run", "pdff-spring-gear", "--plant-port", rig.port, "--stop-time", "5",
                       "--out", str(tmp_path / "fil"), "--no-plots", *rt_priority_args, env=env)
@@ -247,7 +253,7 @@ def test_line_faults_end_the_firmware_in_the_loop_run_in_the_safe_state(fmu_dir,
     summary = json.loads((tmp_path / "fil" / "summary.json").read_text())
     assert summary["status"].startswith("error"), hil.stdout
     assert "HIL stall" in hil.stdout and "the rig sent nothing" in hil.stdout, hil.stdout
-    assert 0.9 < summary["end_time_s"] < 1.3, summary["end_time_s"]
+    assert 2.9 < summary["end_time_s"] < 3.3, summary["end_time_s"]
     stats = [e for e in events if e["event"] == "stats" and "ticks" in e][0]
     assert stats["rx_corrupted"] + stats["tx_corrupted"] > 0 and stats["rx_dropped"] + stats["tx_dropped"] > 0
     assert stats["state"] == "safe" and stats["watchdog_trips"] == 1
