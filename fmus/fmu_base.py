@@ -163,6 +163,8 @@ class PamFmuBase(Fmi2Slave):
         #: the FMU's own binary when this instance runs under it
         self._binary = fmu_binary.open_binary(self.resources, type(self).__name__)
         self._stores_attached = False  # True once the binary serves values from its stores (`_attach_store`)
+        self._can_compile = False      # the binary takes compiled steps and the store can be read back
+        self._compiled: Optional[fmu_binary.CompiledStep] = None  # the wrapper's `compiled_step`, or None
 
     # ------------------------------------------------------------------ registration
     def add_real(self, name: str, causality: str, unit: str, description: str, *,
@@ -446,7 +448,7 @@ class PamFmuBase(Fmi2Slave):
         the rest. The binary serves gets of all of them and sets of the Real inputs; `do_step`
         reads the Real inputs from it and writes the changing values into it. Inputs of the
         other types and String outputs stay with pythonfmu."""
-        pulls, pushes = [], []
+        pulls, pushes, self._pull_dynamic = [], [], None
         for kind, table in self._by_type.items():
             inputs, dynamic, static = [], [], []
             for vr, var in table.items():
@@ -466,11 +468,30 @@ class PamFmuBase(Fmi2Slave):
                 return
             pulls.append(store.input_reader(self.__dict__, [table[vr].local_name for vr in inputs]))
             pushes.append(store.dynamic_writer(self, [table[vr] for vr in dynamic], self._plain_get))
+            if kind is Real:
+                self._real_slots = {vr: slot for slot, vr in enumerate(inputs + dynamic + static)}
+                self._real_volatile = len(inputs) + len(dynamic)
+                if all(vr in self._plain_set and vr in self._plain_get for vr in dynamic):
+                    self._pull_dynamic = store.dynamic_reader(self.__dict__, [table[vr].local_name for vr in dynamic])
         self._pull_inputs = _one_call([f for f in pulls if f is not None])
         self._push_outputs = _one_call([f for f in pushes if f is not None])
         self._stores_attached = True
         self._step_function = self._step_from_binary  # kept alive here: the binary borrows it
         self._binary.set_step_function(self._step_function)
+        self._resume_function = self._resume_from_compiled  # the same
+        self._can_compile = self._pull_dynamic is not None and self._binary.set_resume_function(self._resume_function)
+
+    def _resume_from_compiled(self) -> None:
+        """Read back what compiled steps changed (`fmus.fmu_binary.CompiledStep`): the time
+        from the control vector, the inputs and the outputs from the Real store. The binary
+        calls it before the first call that reaches Python after them. Never raises."""
+        try:
+            self._time = float(self._compiled.control[0])
+            self._pull_inputs()
+            self._pull_dynamic()
+        except Exception as error:  # a bug of this layer: refuse later steps, never crash the host
+            self._failure = f"resuming after compiled steps failed: {type(error).__name__}: {error}"
+            self.log(self._failure, Fmi2Status.error)
 
     def _step_from_binary(self, current_time: float, step_size: float) -> int:
         """`do_step` as the FMU's binary calls it: 0 accepted, 1 refused, plus 2 when messages
@@ -495,6 +516,12 @@ class PamFmuBase(Fmi2Slave):
         self._time = self._start_time
         self._initialized = True
         self._forget_settable()
+        if self._stores_attached and self._can_compile:
+            try:
+                self._compiled = self.compiled_step()
+            except Exception as error:  # a bug of the wrapper: the steps go through Python
+                self._compiled = None
+                self.warn(f"compiled step unavailable, every step runs in Python: {type(error).__name__}: {error}")
 
     def terminate(self):
         self._terminated = True
@@ -517,6 +544,9 @@ class PamFmuBase(Fmi2Slave):
         if accepted is False:
             return False
         self._time = current_time + step_size
+        if self._compiled is not None and self.compiled_step_allowed():
+            self._compiled.control[0] = self._time
+            self._binary.arm_compiled_step(self._compiled)  # the binary takes the next steps itself
         return True
 
     def _refused_step(self, current_time: float, step_size: float) -> bool:
@@ -540,6 +570,28 @@ class PamFmuBase(Fmi2Slave):
 
     def initialize(self) -> None:
         """Validate parameters and build the core (override)."""
+
+    def compiled_step(self) -> Optional[fmu_binary.CompiledStep]:
+        """The compiled form of `step` for the configuration `initialize` built, or None
+        (override; called once, after it). It must compute bit for bit what `step` computes,
+        and leave to `step` every step it would not take as `step` does: anything that logs,
+        refuses or needs Python. `real_slot` gives each variable's place in the Real store."""
+        return None
+
+    def compiled_step_allowed(self) -> bool:
+        """Whether the compiled step may take the steps after the one `step` just accepted
+        (override: e.g. not while a condition that `step` words is still in force)."""
+        return True
+
+    def real_slot(self, name: str) -> int:
+        """The index of the Real variable `name` in the binary's Real store (`compiled_step`)."""
+        vr = next(vr for vr, var in self._by_type[Real].items() if var.name == name)
+        return self._real_slots[vr]
+
+    @property
+    def real_volatile_count(self) -> int:
+        """Leading values of the Real store a step may change: the inputs, outputs and locals."""
+        return self._real_volatile
 
     def step(self, current_time: float, step_size: float):
         raise NotImplementedError

@@ -11,7 +11,11 @@ things pythonfmu 0.7 lacks:
 - `FmuBinary.attach_store`: stores of the variables' values in C memory, from which the
   binary serves fmi2GetReal/Integer/Boolean/String and into which it writes fmi2SetReal of
   Real inputs without calling Python. The slave reads its inputs from the store when a
-  step starts and writes its outputs and locals into it when the step ends (`Store`).
+  step starts and writes its outputs and locals into it when the step ends (`Store`);
+- `FmuBinary.arm_compiled_step`: a compiled form of the slave's step (`CompiledStep`, a C
+  function such as a numba cfunc) that fmi2DoStep calls without Python while it takes the
+  steps; the slave's resume function (`FmuBinary.set_resume_function`) reads the store back
+  before the next call that reaches Python.
 
 Where the FMU runs under pythonfmu's binary alone (Windows, an FMU built before this layer
 existed) `open_binary` returns None and the slave works as before, through pythonfmu.
@@ -26,7 +30,8 @@ from pathlib import Path
 from operator import attrgetter
 from typing import Callable, Optional, Sequence
 
-__all__ = ["BACKEND_SUFFIX", "STORE_TYPES", "FmuBinary", "Store", "binary_path", "backend_path", "open_binary"]
+__all__ = ["BACKEND_SUFFIX", "STORE_TYPES", "CompiledStep", "FmuBinary", "Store", "binary_path", "backend_path",
+           "open_binary"]
 
 #: pythonfmu's binary travels beside ours as <model identifier> + BACKEND_SUFFIX
 BACKEND_SUFFIX = ".pythonfmu.so"
@@ -83,6 +88,17 @@ class Store:
         update, names = attributes.update, tuple(names)
         return lambda: update(zip(names, unpack(buffer, 0)))
 
+    def dynamic_reader(self, attributes: dict, names: Sequence[str]) -> Optional[Callable[[], None]]:
+        """The inverse of `dynamic_writer` for plain attributes: a function that sets
+        ``attributes[name]`` to each dynamic value in the store (`names` in the order given to
+        `FmuBinary.attach_store`); None without any."""
+        if not names:
+            return None
+        unpack = struct.Struct(f"={len(names)}{self._format}").unpack_from
+        offset = struct.calcsize(self._format) * self._n_inputs
+        buffer, update, names = self._view(self._n_inputs + len(names)), attributes.update, tuple(names)
+        return lambda: update(zip(names, unpack(buffer, offset)))
+
     def dynamic_writer(self, slave, variables: Sequence, plain: set) -> Optional[Callable[[], None]]:
         """A function that writes the values of `variables` (the dynamic ones, in the order
         given to `FmuBinary.attach_store`) into the store: read as attributes of `slave` where
@@ -99,6 +115,39 @@ class Store:
             return lambda: pack(buffer, offset, *read(slave))
         getters = tuple(var.getter for var in variables)
         return lambda: pack(buffer, offset, *[get() for get in getters])
+
+
+class CompiledStep:
+    """A compiled form of a slave's step, as `FmuBinary.arm_compiled_step` hands it over.
+
+    Parameters
+    ----------
+    address : int
+        The C function ``long step(double **arrays, double t, double h)``: it returns 1 when it
+        took the step (outputs written into the Real store), anything else to leave the step
+        to Python. ``arrays[0]`` is the binary's Real store (inputs, then outputs and locals,
+        then parameters: `Store`), ``arrays[1:]`` are `arrays`.
+    arrays : sequence of numpy.ndarray
+        Contiguous float64 arrays the function reads and writes; ``arrays[0]`` is the control
+        vector, whose entry 0 is the FMU's time [s] (`fmus.common.compiled_step`). Kept
+        alive here; they must not be reallocated while the step is armed.
+    saved_real : int
+        Leading values of the Real store put back when the function does not take a step.
+    saved : sequence of int
+        The same, per array.
+    """
+
+    def __init__(self, address: int, arrays: Sequence, saved_real: int, saved: Sequence[int]):
+        if len(saved) != len(arrays):
+            raise ValueError("CompiledStep: one saved length per array")
+        for array, count in zip(arrays, saved):
+            if array.dtype.char != "d" or not array.flags.c_contiguous or not 0 <= count <= array.size:
+                raise ValueError("CompiledStep: arrays must be C-contiguous float64, saved within their size")
+        self.address = address
+        self.arrays = tuple(arrays)
+        self.control = self.arrays[0]
+        self._pointers = (ctypes.c_void_p * len(arrays))(*(array.ctypes.data for array in arrays))
+        self._saved = (ctypes.c_size_t * (len(arrays) + 1))(saved_real, *saved)
 
 
 class FmuBinary:
@@ -122,6 +171,26 @@ class FmuBinary:
         self._set_step = library.pamcosim_set_step_function
         self._set_step.restype = ctypes.c_int
         self._set_step.argtypes = (ctypes.py_object,)
+        self._set_resume = getattr(library, "pamcosim_set_resume_function", None)
+        if self._set_resume is not None:
+            self._set_resume.restype = ctypes.c_int
+            self._set_resume.argtypes = (ctypes.py_object,)
+            self._arm = library.pamcosim_arm_compiled_step
+            self._arm.restype = ctypes.c_int
+            self._arm.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
+
+    def set_resume_function(self, resume: Callable[[], None]) -> bool:
+        """Let the binary call `resume()` before the first call that reaches Python after
+        compiled steps: it reads the FMU's time, inputs and outputs back from the store and
+        never raises. The caller keeps it alive (the binary holds a borrowed reference). False
+        where the binary has no compiled steps."""
+        return self._set_resume is not None and self._set_resume(resume) == 0
+
+    def arm_compiled_step(self, step: CompiledStep) -> bool:
+        """Let fmi2DoStep call `step` from the next step on, until a call reaches Python (the
+        instance of the call in progress). False if the binary refuses."""
+        pointers = step._pointers
+        return self._arm(step.address, pointers, len(pointers), step._saved) == 0
 
     def set_step_function(self, step: Callable[[float, float], int]) -> bool:
         """Let the binary's fmi2DoStep call `step(t, h)` directly (one Python call per step,

@@ -2,10 +2,10 @@
  * The Linux binary of every pam-cosim FMU: a thin FMI 2.0 co-simulation layer in front of
  * pythonfmu's binary, which travels beside it in the FMU as <modelIdentifier>.pythonfmu.so.
  *
- * Every call is forwarded to pythonfmu's binary (which runs the Python slave), with four
- * things pythonfmu 0.7 cannot do by itself (the third, fmi2DoStep as one direct Python call,
- * is described at pamcosim_set_step_function, the fourth, a Python thread state kept per
- * host thread, at `keep_thread_state`):
+ * Every call is forwarded to pythonfmu's binary (which runs the Python slave), with five
+ * things pythonfmu 0.7 cannot do by itself (the fourth, fmi2DoStep as one direct Python call,
+ * is described at pamcosim_set_step_function, the fifth, a Python thread state kept per host
+ * thread, at `keep_thread_state`):
  *
  * 1. fmi2Error. pythonfmu turns every Python exception into fmi2Fatal and has no way to
  *    return fmi2Error. The Python slave (fmus/fmu_base.py) reports a caller's error (an
@@ -24,6 +24,18 @@
  *    the store cannot serve (a reference it does not hold, a set of anything but a Real
  *    input) goes to Python, which checks it and logs what is wrong. A reset detaches the
  *    store (pythonfmu creates a new Python slave, which attaches its own).
+ *
+ * 3. A compiled step. A slave whose step has a compiled form (a C function its Python code
+ *    compiled, e.g. with numba's cfunc) arms it with pamcosim_arm_compiled_step at the end of
+ *    a step it accepted. fmi2DoStep then calls that function, with no Python and no GIL, as
+ *    long as it takes the steps; it reads the inputs from the Real store and writes the
+ *    outputs into it. A step it does not take (anything unusual: a warning, a bad input, a
+ *    step that does not start where the last one ended) leaves every value as it was (this
+ *    layer restores the arrays it was given) and goes to the Python step, which takes it,
+ *    words what happened and arms the compiled step again if it can. Before any call reaches
+ *    Python after compiled steps, the slave re-reads its time, inputs and outputs from the
+ *    store (its resume function); any call forwarded to Python disarms the compiled step,
+ *    since that call may change what it computes with.
  *
  * Nothing of pythonfmu is copied here: this file only calls its exported FMI functions.
  */
@@ -207,6 +219,11 @@ static void keep_thread_state(void)
 /* the variable types, as pamcosim_attach numbers them */
 enum { REAL, INTEGER, BOOLEAN, STRING, N_TYPES };
 
+/* A compiled step: (arrays, t [s], h [s]) -> 1 when it took the step, anything else when the
+ * Python step must take it. arrays[0] is the Real store's values, the rest the slave's. */
+typedef long (*compiled_step_function)(double **arrays, double t, double h);
+#define MAX_COMPILED_ARRAYS 8
+
 /* the values of one type the binary serves without Python (attached by the slave) */
 typedef struct {
     size_t n_values, n_inputs;        /* inputs first (Real only: fmi2SetReal writes them) */
@@ -222,6 +239,14 @@ typedef struct {
     Store store[N_TYPES];
     int inputs_pending;               /* Real inputs set in the store that the slave has not read */
     void *step_function;              /* the slave's step (a Python callable it keeps alive), or NULL */
+    void *resume_function;            /* the slave's re-read of the store after compiled steps, or NULL */
+    compiled_step_function compiled;  /* the armed compiled step, or NULL (pamcosim_arm_compiled_step) */
+    double *compiled_arrays[MAX_COMPILED_ARRAYS]; /* its arrays: the Real store, then the slave's */
+    size_t compiled_saved[MAX_COMPILED_ARRAYS];   /* leading values of each restored when it refuses */
+    size_t n_compiled_arrays;
+    double *compiled_backup;          /* room for the saved values */
+    size_t compiled_backup_size;
+    int compiled_since_resume;        /* compiled steps taken since the slave last read the store */
     fmi2CallbackFunctions host;       /* the host's callbacks, for this layer's own messages */
     char *name;                       /* the instance name */
 } Instance;
@@ -300,6 +325,35 @@ static void detach(Instance *instance)
     instance->n_references = 0;
     instance->inputs_pending = 0;
     instance->step_function = NULL;
+    instance->resume_function = NULL;
+    instance->compiled = NULL;
+    instance->compiled_since_resume = 0;
+    free(instance->compiled_backup);
+    instance->compiled_backup = NULL;
+    instance->compiled_backup_size = 0;
+}
+
+/* Before a call reaches Python: disarm the compiled step (the call may change what it computes
+ * with) and, after compiled steps, let the slave read its time, inputs and outputs from the
+ * store. The host's thread has its Python thread state (keep_thread_state). */
+static void resume_slave(Instance *instance)
+{
+    instance->compiled = NULL;
+    if (!instance->compiled_since_resume)
+        return;
+    instance->compiled_since_resume = 0;
+    if (instance->resume_function == NULL)
+        return;
+    Instance *outer = current_call;
+    current_call = instance;
+    int gil = python.gil_ensure();
+    void *result = python.call_function(instance->resume_function, NULL);
+    if (result != NULL)
+        python.decref(result);
+    else
+        python.clear_error(); /* the resume function never raises; should it, the step after says so */
+    python.gil_release(gil);
+    current_call = outer;
 }
 
 /* a forwarded call: `call` is an expression of `inner` */
@@ -310,6 +364,7 @@ static void detach(Instance *instance)
             return fmi2Error;                                                                             \
         fmi2Component inner = instance_->inner;                                                           \
         keep_thread_state();                                                                              \
+        resume_slave(instance_);                                                                          \
         if (reads_inputs)                                                                                 \
             hand_over_inputs(instance_);                                                                  \
         Instance *outer_ = current_call;                                                                  \
@@ -416,6 +471,79 @@ API int pamcosim_set_step_function(void *callable)
         || !python.as_long || !python.decref || !python.clear_error)
         return -1;
     current_call->step_function = callable;
+    return 0;
+}
+
+/* The slave's function that reads its time, inputs and outputs back from the store after
+ * compiled steps (a Python callable () -> None that never raises, kept alive by the slave).
+ * Returns 0, or -1 outside a call or where the Python C API is not found. */
+API int pamcosim_set_resume_function(void *callable)
+{
+    pthread_once(&python_once, find_python);
+    if (current_call == NULL || !python.gil_ensure || !python.gil_release || !python.call_function
+        || !python.decref || !python.clear_error)
+        return -1;
+    current_call->resume_function = callable;
+    return 0;
+}
+
+/* Arm the compiled step of the instance whose call is running (function NULL: disarm).
+ *
+ * `function` is called by fmi2DoStep with the arrays (the Real store's values first, then
+ * arrays[0 .. n_arrays-1]; the slave keeps them alive and in place while armed), t and h;
+ * it returns 1 when it took the step. saved[i] leading values of each array (saved[0] of the
+ * Real store, then one per array given) are copied before it runs and put back when it
+ * does not take the step. The slave's resume function must be set. Returns 0, or -1 outside a
+ * call, without a Real store or resume function, with too many arrays or out of memory. */
+API int pamcosim_arm_compiled_step(void *function, double *const *arrays, size_t n_arrays, const size_t *saved)
+{
+    Instance *instance = current_call;
+    if (instance == NULL)
+        return -1;
+    instance->compiled = NULL;
+    if (function == NULL)
+        return 0;
+    const Store *real = &instance->store[REAL];
+    if (instance->resume_function == NULL || real->values == NULL || n_arrays + 1 > MAX_COMPILED_ARRAYS
+        || saved == NULL || saved[0] > real->n_values || (n_arrays && arrays == NULL))
+        return -1;
+    size_t total = 0;
+    for (size_t i = 0; i <= n_arrays; ++i)
+        total += saved[i];
+    if (total > instance->compiled_backup_size) {
+        double *backup = realloc(instance->compiled_backup, total * sizeof *backup);
+        if (backup == NULL)
+            return -1;
+        instance->compiled_backup = backup;
+        instance->compiled_backup_size = total;
+    }
+    instance->compiled_arrays[0] = real->values;
+    for (size_t i = 0; i < n_arrays; ++i)
+        instance->compiled_arrays[i + 1] = arrays[i];
+    memcpy(instance->compiled_saved, saved, (n_arrays + 1) * sizeof *saved);
+    instance->n_compiled_arrays = n_arrays + 1;
+    *(void **)&instance->compiled = function;
+    return 0;
+}
+
+/* the compiled step of fmi2DoStep: 1 if it took the step, else 0 with every saved value back */
+static int take_compiled_step(Instance *instance, double t, double h)
+{
+    double *backup = instance->compiled_backup;
+    size_t n = instance->n_compiled_arrays;
+    for (size_t i = 0; i < n; ++i) {
+        memcpy(backup, instance->compiled_arrays[i], instance->compiled_saved[i] * sizeof *backup);
+        backup += instance->compiled_saved[i];
+    }
+    if (instance->compiled(instance->compiled_arrays, t, h) == 1) {
+        instance->compiled_since_resume = 1;
+        return 1;
+    }
+    backup = instance->compiled_backup;
+    for (size_t i = 0; i < n; ++i) {
+        memcpy(instance->compiled_arrays[i], backup, instance->compiled_saved[i] * sizeof *backup);
+        backup += instance->compiled_saved[i];
+    }
     return 0;
 }
 
@@ -636,16 +764,21 @@ API fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueRefe
     FORWARD(c, backend.get_real_output_derivatives(inner, vr, nvr, order, value), 1, 0);
 }
 
-/* the slave reads the inputs from the store and writes its outputs into it (fmus/fmu_base.py);
- * with a step function, the step is one Python call made here */
+/* the armed compiled step takes the step if it can; else the slave reads the inputs from the
+ * store and writes its outputs into it (fmus/fmu_base.py); with a step function, the step is
+ * one Python call made here */
 API fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                           fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     Instance *instance = (Instance *)c;
     if (instance != NULL)
         instance->inputs_pending = 0;
+    if (instance != NULL && instance->compiled != NULL
+        && take_compiled_step(instance, currentCommunicationPoint, communicationStepSize))
+        return fmi2OK;
     if (instance != NULL && instance->step_function != NULL) {
         keep_thread_state();
+        resume_slave(instance); /* the Python step arms the compiled step again if it can */
         Instance *outer = current_call;
         current_call = instance;
         instance->error_flagged = 0;

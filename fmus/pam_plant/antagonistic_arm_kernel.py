@@ -15,10 +15,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import carray, cfunc, njit
 from numba.extending import register_jitable
 
 from fmus.common import planar_two_link
+from fmus.common.compiled_step import (LEFT, PLANT_STEP_ROUNDED, PLANT_VECTOR_SIZE, SIGNATURE as STEP_SIGNATURE,
+                                       plant_control_size, plant_step_begins, plant_step_ends)
 from fmus.common.friction import end_stop_torque, smooth_friction
 from fmus.common.input_limits import DIVERGED, clamp_inputs
 from fmus.common.pam import mas_force, mas_volume, mas_volume_rate
@@ -283,3 +285,19 @@ def chamber_volumes(x, prm):
         volumes[2 * j + 1] = mas_volume(prm[INITIAL_CONTRACTION] - stroke, length, prm[AREA_A],
                                         prm[AREA_B], prm[BASE_VOLUME])
     return volumes
+
+
+PLANT_CONTROL_SIZE = plant_control_size(INPUT_SIZE, OUTPUT_SIZE)
+
+
+@cfunc(STEP_SIGNATURE, cache=True)
+def fmu_step(arrays, t, h):
+    """The FMU's doStep without Python: ``arrays[2]`` the work vector, ``arrays[3]`` the
+    parameter vector (`fmus.common.compiled_step.plant_step_begins`)."""
+    control = carray(arrays[1], (PLANT_CONTROL_SIZE,))
+    work = carray(arrays[2], (WORK_SIZE,))
+    if not plant_step_begins(arrays[0], control, work, t, h, INPUTS, INPUT_SIZE):
+        return LEFT
+    if advance(work, control[PLANT_STEP_ROUNDED], carray(arrays[3], (int(control[PLANT_VECTOR_SIZE]),))) != 0:
+        return LEFT
+    return plant_step_ends(arrays[0], control, work, t, h, INPUT_SIZE, OUTPUTS, OUTPUT_SIZE)

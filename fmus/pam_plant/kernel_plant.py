@@ -135,6 +135,22 @@ class KernelPlant:
         view.flags.writeable = False
         return view
 
+    @property
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(work vector, parameter vector) the kernel's ``advance`` reads and writes in place
+        (for the kernel's compiled FMU step)."""
+        return self._work, self._vector
+
+    @property
+    def step_rounding(self) -> tuple[float, float]:
+        """(the dt last given to `step_in_place`, the dt it integrated over after rounding) [s]."""
+        return self._step_given, self._step_rounded
+
+    @property
+    def replaced_or_clamped(self) -> bool:
+        """Whether the last step replaced or clamped an input (the next step records its status)."""
+        return self._last_status != 0
+
     def initial_state(self) -> np.ndarray:
         """The state at reset, in `state_names` order (override)."""
         raise NotImplementedError

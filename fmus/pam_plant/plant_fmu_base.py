@@ -4,8 +4,12 @@ clamp warnings, state."""
 import math
 from operator import attrgetter
 
+import numpy as np
+
+from fmus.common import compiled_step as compiled
 from fmus.common.pneumatics import ATMOSPHERIC_PRESSURE
 from fmus.fmu_base import PamFmuBase
+from fmus.fmu_binary import CompiledStep
 from fmus.pam_plant.sensors import SEED_PARAMETER, SENSOR_PARAMETERS, Sensors
 
 
@@ -103,6 +107,30 @@ class PlantFmuBase(PamFmuBase):
         self._publish(self._step_core(current_time, step_size, values))
         if self.core.last_clamped_inputs:
             self._warn_clamped(self.core.last_clamped_inputs)
+        return True
+
+    def compiled_step(self):
+        """The kernel's ``fmu_step`` (`fmus.common.compiled_step.plant_step`) when the sensors
+        pass the true outputs; None with a sensor model (its noise is drawn in Python)."""
+        if self._measure is not None:
+            return None
+        kernel = self.core.kernel
+        work, vector = self.core.kernel_arrays
+        names = self.core_class.input_names + self.core_class.output_names
+        control = np.zeros(compiled.plant_control_size(kernel.INPUT_SIZE, kernel.OUTPUT_SIZE))
+        control[compiled.PLANT_VECTOR_SIZE] = vector.size
+        control[compiled.PLANT_SLOTS:] = [self.real_slot(name) for name in names]
+        self._compiled_control = control
+        # saved when a step is left to Python: the state, the inputs and the outputs of the work vector
+        return CompiledStep(kernel.fmu_step.address, (control, work, vector), self.real_volatile_count,
+                            (1, kernel.OUTPUTS + kernel.OUTPUT_SIZE, 0))
+
+    def compiled_step_allowed(self):
+        """Not while the core still records replaced or clamped inputs of the last step."""
+        if self.core.replaced_or_clamped:
+            return False
+        control = self._compiled_control
+        control[compiled.PLANT_STEP_GIVEN], control[compiled.PLANT_STEP_ROUNDED] = self.core.step_rounding
         return True
 
     def _warn_clamped(self, names):

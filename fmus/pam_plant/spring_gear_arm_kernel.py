@@ -15,11 +15,13 @@ Parameter vector: the `spring_gear_kinematics.mechanism_vector` followed by
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import carray, cfunc, njit
 from numba.extending import register_jitable
 
 from fmus.common import planar_two_link
 from fmus.common import spring_gear_kinematics as sgk
+from fmus.common.compiled_step import (LEFT, PLANT_STEP_ROUNDED, PLANT_VECTOR_SIZE, SIGNATURE as STEP_SIGNATURE,
+                                       plant_control_size, plant_step_begins, plant_step_ends)
 from fmus.common.friction import end_stop_torque, smooth_friction
 from fmus.common.input_limits import DIVERGED, clamp_inputs
 from fmus.common.pam import (PASCAL_PER_BAR, dmsp_elastic_energy, dmsp_static_force,
@@ -335,3 +337,19 @@ def chamber_volumes(x, prm):
     volumes[0] = dmsp_volume(sgk.joint1_transmission(x[0], prm)[0], rest, prm[BASE_VOLUME], coefficients)
     volumes[1] = dmsp_volume(sgk.joint2_transmission(x[1], prm)[0], rest, prm[BASE_VOLUME], coefficients)
     return volumes
+
+
+PLANT_CONTROL_SIZE = plant_control_size(INPUT_SIZE, OUTPUT_SIZE)
+
+
+@cfunc(STEP_SIGNATURE, cache=True)
+def fmu_step(arrays, t, h):
+    """The FMU's doStep without Python: ``arrays[2]`` the work vector, ``arrays[3]`` the
+    parameter vector (`fmus.common.compiled_step.plant_step_begins`)."""
+    control = carray(arrays[1], (PLANT_CONTROL_SIZE,))
+    work = carray(arrays[2], (WORK_SIZE,))
+    if not plant_step_begins(arrays[0], control, work, t, h, INPUTS, INPUT_SIZE):
+        return LEFT
+    if advance(work, control[PLANT_STEP_ROUNDED], carray(arrays[3], (int(control[PLANT_VECTOR_SIZE]),))) != 0:
+        return LEFT
+    return plant_step_ends(arrays[0], control, work, t, h, INPUT_SIZE, OUTPUTS, OUTPUT_SIZE)

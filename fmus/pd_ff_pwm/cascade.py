@@ -52,6 +52,8 @@ __all__ = ["CONTROLLER_PARAMETERS", "PARAMETER_SETS", "MODES", "TRAJECTORIES", "
            "SWITCH_SETTINGS", "MECHANISM_PREFIX", "PdFfPwmController", "CascadeOutputs"]
 
 _kernel = load_kernel("fmus.pd_ff_pwm.cascade_kernel")
+#: the compiled kernel module (`fmus.pd_ff_pwm.cascade_kernel`)
+kernel = _kernel
 
 _INF = math.inf
 _DEG = math.pi / 180.0
@@ -365,6 +367,18 @@ class PdFfPwmController:
     def has_warnings(self) -> bool:
         """Whether `pop_warnings` has anything to give."""
         return bool(self._warnings)
+
+    @property
+    def uses_python_feedforward(self) -> bool:
+        """Whether part of a sample runs in Python (the friction model, the online
+        feed-forward of trajectory inputs), i.e. the kernel alone does not make a sample."""
+        return self._python_feedforward is not None
+
+    @property
+    def kernel_arrays(self) -> tuple:
+        """(constants, table, store) the kernel's samples read and write, in place: the
+        arrays of `cascade_kernel` (for its ``fmu_step``)."""
+        return self._constants, self._table, self._store
 
     def next_sample_index(self) -> int:
         """k of the next sample (the one `step` runs)."""

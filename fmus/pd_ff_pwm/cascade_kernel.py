@@ -32,8 +32,10 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from numba import carray, cfunc, njit
 from numba.extending import register_jitable
+
+from fmus.common.compiled_step import LEFT, SIGNATURE as STEP_SIGNATURE, TAKEN, TIME, starts_where_the_last_ended
 
 PASCAL_PER_BAR = 1e5
 #: rad per deg
@@ -377,3 +379,68 @@ def pressure_sample(constants, table, store, theta1, theta2, p1, p2, demand1, de
         store[JOINT_REFERENCES + pam] = 0.0
     _advance(store)
     return events
+
+
+# ---------------------------------------------------------------- the FMU's step (`fmus.common.compiled_step`)
+# control vector after TIME:
+STEP_START_TIME = 1      # t0 of sample 0 [s]: sample k is due at t0 + k Ts
+STEP_WARNED_LONG = 2     # 1 once the FMU warned of a communication step spanning several samples
+STEP_PRESSURE_MODE = 3   # 1: pressure_sample, 0: cascade_sample
+STEP_TABLE_ROWS = 4      # rows of the feed-forward table
+STEP_CONSTANTS_SIZE = 5  # entries of the constants
+STEP_INPUT_SLOTS = 6     # Real-store slots of theta1, theta2, p1, p2, demand 1, demand 2 (-1: unused, 0)
+STEP_OUTPUT_SLOTS = 12   # Real-store slots of the OUTPUT_SIZE outputs, in store order
+STEP_CONTROL_SIZE = STEP_OUTPUT_SLOTS + OUTPUT_SIZE
+
+
+@register_jitable
+def _held_input(real, control, i):
+    """Input i of the step (`STEP_INPUT_SLOTS` order) from the Real store; 0 where unused."""
+    slot = int(control[STEP_INPUT_SLOTS + i])
+    return real[slot] if slot >= 0 else 0.0
+
+
+@cfunc(STEP_SIGNATURE, cache=True)
+def fmu_step(arrays, t, h):
+    """The FMU's doStep without Python, for a controller whose feed-forward is all in the
+    table (no friction model, no trajectory inputs): ``arrays[2]`` the constants,
+    ``arrays[3]`` the table, ``arrays[4]`` the store.
+
+    Runs every sample due in [t, t + h) as the wrapper's clock does
+    (`fmus.fmu_base.PamFmuBase.run_samples`) and publishes the outputs. Leaves to Python
+    a step with a non-finite input, a sample that reports anything (a refused input, a
+    warning), and the first step spanning several samples (it warns).
+    """
+    control = carray(arrays[1], (STEP_CONTROL_SIZE,))
+    if not starts_where_the_last_ended(control[TIME], t, h):
+        return LEFT
+    real = arrays[0]
+    constants = carray(arrays[2], (int(control[STEP_CONSTANTS_SIZE]),))
+    table = carray(arrays[3], (int(control[STEP_TABLE_ROWS]), TABLE_COLUMNS))
+    store = carray(arrays[4], (STORE_SIZE,))
+    theta1, theta2 = _held_input(real, control, 0), _held_input(real, control, 1)
+    p1, p2 = _held_input(real, control, 2), _held_input(real, control, 3)
+    demand1, demand2 = _held_input(real, control, 4), _held_input(real, control, 5)
+    if not (math.isfinite(theta1) and math.isfinite(theta2) and math.isfinite(p1) and math.isfinite(p2)
+            and math.isfinite(demand1) and math.isfinite(demand2)):
+        return LEFT
+    end = t + h
+    limit = end - 1e-9 * max(1.0, abs(end))
+    start, sample_time = control[STEP_START_TIME], constants[SAMPLE_TIME]
+    index = int(store[SAMPLE_INDEX])
+    count = 0
+    while start + index * sample_time < limit:
+        if count == 1 and control[STEP_WARNED_LONG] == 0.0:
+            return LEFT
+        if control[STEP_PRESSURE_MODE] != 0.0:
+            events = pressure_sample(constants, table, store, theta1, theta2, p1, p2, demand1, demand2)
+        else:
+            events = cascade_sample(constants, table, store, theta1, theta2, p1, p2, demand1, demand2)
+        if events != 0:
+            return LEFT
+        index += 1
+        count += 1
+    for i in range(OUTPUT_SIZE):
+        real[int(control[STEP_OUTPUT_SLOTS + i])] = store[OUTPUTS + i]
+    control[TIME] = t + h
+    return TAKEN

@@ -3,8 +3,11 @@ pressure loop for the spring-gear arm (core: fmus.pd_ff_pwm.cascade)."""
 import math
 from operator import attrgetter
 
+import numpy as np
+
 from fmus.common import spring_gear_kinematics as sgk
 from fmus.fmu_base import PamFmuBase
+from fmus.fmu_binary import CompiledStep
 from fmus.pd_ff_pwm import cascade
 from fmus.pd_ff_pwm.feedforward import MODEL_PARAMETERS
 from fmus.pd_ff_pwm.friction_adaptation import ESTIMATE_NAMES, FRICTION_PARAMETERS
@@ -15,6 +18,9 @@ _DEMANDS = {"inputs": ("joint1_angle_demand", "joint2_angle_demand"),
             "pressure": ("pam1_pressure_demand", "pam2_pressure_demand")}
 _DUTIES = ("pam1_inlet_duty", "pam1_exhaust_duty", "pam2_inlet_duty", "pam2_exhaust_duty")
 _ESTIMATES = tuple(f"{name}_estimate" for name in ESTIMATE_NAMES)
+#: the outputs every sample writes, in `cascade.CascadeOutputs` order
+_OUTPUTS = _DUTIES + ("pam1_pressure_reference", "pam2_pressure_reference", "pam1_pressure_feedforward",
+                      "pam2_pressure_feedforward", "joint1_reference", "joint2_reference")
 
 
 class PdFfPwmController(PamFmuBase):
@@ -130,14 +136,34 @@ class PdFfPwmController(PamFmuBase):
         self._publish()
         return True
 
+    def compiled_step(self):
+        """The kernel's ``fmu_step`` when the feed-forward is all in the table; None with the
+        friction model or trajectory inputs (their part of a sample runs in Python)."""
+        core, k = self.core, cascade.kernel
+        if core.uses_python_feedforward:
+            return None
+        control = np.zeros(k.STEP_CONTROL_SIZE)
+        control[k.STEP_START_TIME] = core.start_time
+        control[k.STEP_PRESSURE_MODE] = core.mode == "pressure"
+        constants, table, store = core.kernel_arrays
+        control[k.STEP_TABLE_ROWS] = table.shape[0]
+        control[k.STEP_CONSTANTS_SIZE] = constants.size
+        slots = [self.real_slot(name) for name in self._input_names]
+        control[k.STEP_INPUT_SLOTS:k.STEP_OUTPUT_SLOTS] = slots + [-1] * (6 - len(slots))
+        control[k.STEP_OUTPUT_SLOTS:] = [self.real_slot(name) for name in _OUTPUTS]
+        self._compiled_control = control
+        return CompiledStep(k.fmu_step.address, (control, constants, table, store), self.real_volatile_count,
+                            (1, 0, 0, store.size))
+
+    def compiled_step_allowed(self):
+        self._compiled_control[cascade.kernel.STEP_WARNED_LONG] = self._warned_long_step
+        return True
+
     def _close_valves(self):
         self.pam1_inlet_duty = self.pam1_exhaust_duty = self.pam2_inlet_duty = self.pam2_exhaust_duty = 0.0
 
     def _publish(self, estimates=False):
-        (self.pam1_inlet_duty, self.pam1_exhaust_duty, self.pam2_inlet_duty, self.pam2_exhaust_duty,
-         self.pam1_pressure_reference, self.pam2_pressure_reference,
-         self.pam1_pressure_feedforward, self.pam2_pressure_feedforward,
-         self.joint1_reference, self.joint2_reference) = self._output_values.tolist()  # `CascadeOutputs` order
+        self.__dict__.update(zip(_OUTPUTS, self._output_values.tolist()))  # `CascadeOutputs` order
         if estimates or self.core.friction is not None:  # constant without the friction model
             self.__dict__.update(zip(_ESTIMATES, self.core.friction_estimates))  # FRICTION_PARAMETERS order
 
