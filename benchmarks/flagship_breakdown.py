@@ -14,7 +14,9 @@ master in this process and times, with perf_counter wrappers (each adds about 0.
 
 So: stepper - do_step = ctypes, our binary and the call into Python; do_step - step =
 the FMU layer (contract checks, store read and write); step = the wrapper and its core;
-loop - steppers = the master's loop and recording.
+loop - steppers = the master's loop and recording. An FMU whose step has a compiled form
+runs its Python `do_step` only for the first step and for steps with something to say
+(`<model>_python_do_step_calls`); its stepper is then ctypes, our binary and the compiled step.
 The best of `--repeats` runs is printed (the least disturbed on a shared machine).
 
 Run: .venv/bin/python benchmarks/flagship_breakdown.py [--fmu-dir build/fmus] [--repeats 3]
@@ -39,13 +41,15 @@ from orchestrator.cosim.system import load_scenario  # noqa: E402
 SCENARIO = "pdff-spring-gear"
 
 
-def timed(function, total: list):
+def timed(function, total: list, calls: list | None = None):
     clock = time.perf_counter
 
     def wrapper(*args):
         start = clock()
         result = function(*args)
         total[0] += clock() - start
+        if calls is not None:
+            calls[0] += 1
         return result
 
     return wrapper
@@ -58,7 +62,7 @@ def one_run(fmu_dir: Path, steppers_do_nothing: bool) -> dict:
     for name, slave in slaves.items():
         slave.setup(0.0, dict(system.components[name].parameters))
     master = Master(system, slaves, recorded_references(system))
-    totals = {}
+    totals, counts = {}, {}
     for port_name, (index, stepper) in zip((p.name for p in master.ports), enumerate(master._steppers)):
         totals[f"{port_name}_stepper"] = [0.0]
         master._steppers[index] = ((lambda t, h: None) if steppers_do_nothing
@@ -68,8 +72,10 @@ def one_run(fmu_dir: Path, steppers_do_nothing: bool) -> dict:
                              and hasattr(o, "_step_from_binary")]:
             name = type(slave_object).__name__
             totals[f"{name}_python_do_step"], totals[f"{name}_wrapper_step"] = [0.0], [0.0]
+            counts[f"{name}_python_do_step_calls"] = [0]
             slave_object.step = timed(slave_object.step, totals[f"{name}_wrapper_step"])
-            slave_object.do_step = timed(slave_object.do_step, totals[f"{name}_python_do_step"])
+            slave_object.do_step = timed(slave_object.do_step, totals[f"{name}_python_do_step"],
+                                         counts[f"{name}_python_do_step_calls"])
     with tempfile.TemporaryDirectory() as folder:
         recorder = Recorder(Path(folder) / "results.csv", master.recorded_signals)
         totals["recorder_write_block"] = [0.0]
@@ -84,7 +90,7 @@ def one_run(fmu_dir: Path, steppers_do_nothing: bool) -> dict:
     steps = round(system.stop_time / system.components["plant"].step)
     figures = {"loop": loop / steps}
     figures.update({name: total[0] / steps for name, total in totals.items()})
-    return figures
+    return figures, {name: count[0] for name, count in counts.items()}
 
 
 def main(argv=None) -> int:
@@ -94,10 +100,12 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     for label, do_nothing in (("", False), ("master_alone_", True)):
         runs = [one_run(args.fmu_dir, do_nothing) for _ in range(args.repeats)]
-        best = min(runs, key=lambda figures: figures["loop"])
+        best, counts = min(runs, key=lambda run: run[0]["loop"])
         for name, seconds in best.items():
             if not (do_nothing and name != "loop"):
                 print(f"{label}{name}_us_per_macro_step = {seconds * 1e6:.1f}")
+        for name, count in counts.items():
+            print(f"{label}{name} = {count}")
     return 0
 
 

@@ -326,7 +326,9 @@ message naming the parameter. A non-finite input refuses the step with fmi2Disca
 state. The Linux binary <code>binaries/linux64/{e(md.coSimulation.modelIdentifier)}.so</code> is pam-cosim's
 C layer in front of pythonfmu's binary (<code>{e(md.coSimulation.modelIdentifier)}{e(BACKEND_SUFFIX)}</code>); it
 returns fmi2Error, which pythonfmu 0.7 cannot, serves the variables' values from a store without calling
-Python, and calls the Python step directly. The Windows binary is pythonfmu's alone: there a caller's error is logged the same way but the
+Python, and calls the Python step directly; where the step has a compiled form (the plants without a noisy
+sensor model, the PD+FF controller without friction model or trajectory inputs) it takes every ordinary
+step without Python, and leaves a step with anything to log or refuse to the Python step. The Windows binary is pythonfmu's alone: there a caller's error is logged the same way but the
 call returns fmi2OK, and the error state refuses every doStep with fmi2Discard.</p>
 {default}
 <table><tr><th>name</th><th>causality</th><th>variability</th><th>type</th><th>unit</th><th>start</th>
