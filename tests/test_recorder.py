@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import math
 
 import numpy as np
 import pytest
@@ -45,12 +46,12 @@ def test_the_writer_process_writes_the_text_formatting_in_the_master_would_and_n
     """results.csv comes from the writer process: byte for byte the row format applied to the
     values; a writer that cannot write its file makes close() raise an OSError naming it."""
     signals = [Signal("angle", "rad", "deg", display_factor=180.0 / np.pi)]
-    recorder = Recorder(tmp_path / "results.csv", signals, block_rows=3)
-    values = [0.1, -2.5e-300, 1.0 / 3.0]
+    values = [0.1, -2.5e-300, 1.0 / 3.0, -0.0, math.nan, -math.inf]
+    recorder = Recorder(tmp_path / "results.csv", signals, block_rows=len(values))
     for i, value in enumerate(values):
         recorder.block_time[i] = i * 0.005
         recorder.row_values[i][:] = [value]
-    recorder.write_block(3)
+    recorder.write_block(len(values))
     recorder.close()
     expected = "time [s],angle [deg]\n" + "".join(
         "%.17g,%.17g\n" % (i * 0.005, value * (180.0 / np.pi)) for i, value in enumerate(values))

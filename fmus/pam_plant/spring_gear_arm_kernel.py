@@ -345,7 +345,8 @@ PLANT_CONTROL_SIZE = plant_control_size(INPUT_SIZE, OUTPUT_SIZE)
 @cfunc(STEP_SIGNATURE, cache=True)
 def fmu_step(arrays, t, h):
     """The FMU's doStep without Python: ``arrays[2]`` the work vector, ``arrays[3]`` the
-    parameter vector (`fmus.common.compiled_step.plant_step_begins`)."""
+    parameter vector (`fmus.common.compiled_step.plant_step_begins`). Both plant kernels
+    define it alike: numba does not cache a cfunc that is given ``advance`` as an argument."""
     control = carray(arrays[1], (PLANT_CONTROL_SIZE,))
     work = carray(arrays[2], (WORK_SIZE,))
     if not plant_step_begins(arrays[0], control, work, t, h, INPUTS, INPUT_SIZE):

@@ -2,9 +2,10 @@
 
 Formatting a recorded row as text costs more than a macro step of the flagship: ``%.17g``
 (the exact round-trip form) takes about 0.7 us per value, 10 us for a row of 15. The master
-therefore hands each block of rows (its values as Python numbers, pickled) to a child
+therefore hands each block of rows to a child
 process that formats them with the row format and appends them to results.csv, flushing
-after every block. The text is exactly what formatting in the master would give: the same
+after every block. A block of Reals travels as the bytes of its float64 values (a copy of
+the master's memory, no Python float made in the master); the child makes the floats. The text is exactly what formatting in the master would give: the same
 format applied to the same values.
 
 The master's first blocks wait in a wide pipe (`PIPE_BYTES`) while the child's interpreter
@@ -15,12 +16,14 @@ the master closes the pipe (`CsvWriterProcess.close`) or dies (end of file). It 
 the standard library: this file runs as a script in a fresh interpreter.
 
 Protocol on the child's stdin: messages of an 8-byte little-endian length, then a pickle:
-first ``(header, row_format)``, then ``(rows, values)`` per block, then ``None``.
+first ``(header, row_format)``, then ``(rows, values)`` per block (values a list, or
+float64 bytes in native order), then ``None``.
 """
 from __future__ import annotations
 
 import pickle
 import struct
+from array import array
 import subprocess
 import sys
 from pathlib import Path
@@ -65,8 +68,10 @@ class CsvWriterProcess:
         text = self._process.stderr.read().decode("utf-8", "replace").strip()
         return (text.splitlines()[-1] if text else "no message") + f" (exit status {code})"
 
-    def write(self, rows: int, values: list) -> None:
-        """Append `rows` rows: `values` holds them one after the other, in the row format's order."""
+    def write(self, rows: int, values: list | bytes) -> None:
+        """Append `rows` rows: `values` holds them one after the other, in the row format's
+        order, as a list, or as the bytes of float64 values in native byte order (a block of
+        Reals: the master then hands over a copy of its memory and the writer makes the floats)."""
         self._send((rows, values))
 
     def close(self) -> None:
@@ -105,6 +110,8 @@ def serve(path: str) -> int:
                 out.write(header)
             else:
                 rows, values = message
+                if isinstance(values, bytes):
+                    values = array("d", values)
                 out.write((row_format * rows) % tuple(values))
             out.flush()
 

@@ -101,7 +101,7 @@ class Recorder:
                 column.append(values)
             scaled = kept * self._factors
             if not self.typed_blocks:
-                self._writer.write(rows, scaled.ravel().tolist())
+                self._writer.write(rows, scaled.tobytes())  # C order: row after row
             else:
                 columns = [scaled]
                 for vector, block in self.typed_blocks.items():
