@@ -21,9 +21,11 @@ is the steadier figure) and whole-process time (interpreter start to exit, measu
 driver). "Computed the same thing": every host's final plant outputs (angles, pressures) are
 compared with those of our master in the same mode (bit for bit expected for ``fmpy-loop``,
 ``floor`` and the Jacobi hosts). Repetitions are interleaved host by host and checkout by
-checkout; figures are medians.
+checkout; figures are medians, and ``*_best`` the least disturbed run's CPU time. On a
+shared machine whose two CPUs run at different speeds from one minute to the next, ``--cpu N``
+runs every host on one CPU, so that the ratios compare runs on the same CPU.
 
-Run: .venv/bin/python benchmarks/peers.py [--repeats 5] [--root OTHER_CHECKOUT ...]
+Run: .venv/bin/python benchmarks/peers.py [--repeats 5] [--cpu N] [--root OTHER_CHECKOUT ...]
 (each extra ``--root`` is measured with its own code and its own FMUs built from it,
 e.g. a ``git worktree`` of the commit before a change; the ratios name it by its folder.)
 """
@@ -254,11 +256,13 @@ def _env(root: Path) -> dict:
     return env
 
 
-def measure(root: Path, host: str, fmu_dir: Path, ssp: Path) -> dict:
+def measure(root: Path, host: str, fmu_dir: Path, ssp: Path, cpu: int | None = None) -> dict:
+    """One run of `host` in a process of its own; on CPU `cpu` alone if given (its children too)."""
+    pin = None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
     start = time.perf_counter()
     run = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "peers.py"), "--worker", host,
                           "--fmu-dir", str(fmu_dir), "--ssp", str(ssp)],
-                         cwd=root, env=_env(root), capture_output=True, text=True)
+                         cwd=root, env=_env(root), capture_output=True, text=True, preexec_fn=pin)
     process = time.perf_counter() - start
     if run.returncode != 0:
         raise RuntimeError(f"{host} in {root}: exit {run.returncode}: {run.stderr.strip()[-800:]}")
@@ -273,6 +277,9 @@ def main(argv=None) -> int:
     parser.add_argument("--root", type=Path, action="append", default=[],
                         help="another checkout to measure beside this one (its own code and FMUs)")
     parser.add_argument("--hosts", nargs="+", default=list(HOSTS), choices=HOSTS)
+    parser.add_argument("--cpu", type=int, default=None,
+                        help="run every host on this CPU alone (steadier ratios on a shared machine; "
+                             "Ecos' two threads and our results.csv writer then share it)")
     parser.add_argument("--worker", choices=HOSTS, help=argparse.SUPPRESS)
     parser.add_argument("--fmu-dir", help=argparse.SUPPRESS)
     parser.add_argument("--ssp", help=argparse.SUPPRESS)
@@ -295,12 +302,13 @@ def main(argv=None) -> int:
         for _ in range(args.repeats):  # interleaved: every host of every checkout once per round
             for host in hosts:
                 for root in roots:
-                    samples[(root, host)].append(measure(root, host, *prepared[root]))
+                    samples[(root, host)].append(measure(root, host, *prepared[root], cpu=args.cpu))
     steps = 4000
     print(f"scenario = {SCENARIO}")
     print(f"repeats = {args.repeats}")
     print(f"machine = {os.uname().machine} {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
-    median = {}
+    print(f"pinned_to_cpu = {'none' if args.cpu is None else args.cpu}")
+    median, best = {}, {}
     for (root, host), runs in samples.items():
         label = f"{labels[root]}_{host}".replace("-", "_")
         for key in ("loop_wall_s", "loop_cpu_s", "process_s"):
@@ -308,6 +316,8 @@ def main(argv=None) -> int:
             print(f"{label}_{key} = {median[(root, host, key)]:.4f}")
         print(f"{label}_real_time_factor = {20.0 / median[(root, host, 'loop_wall_s')]:.1f}")
         print(f"{label}_us_per_macro_step_cpu = {median[(root, host, 'loop_cpu_s')] / steps * 1e6:.1f}")
+        best[(root, host)] = min(r["loop_cpu_s"] for r in runs)  # the least disturbed run
+        print(f"{label}_us_per_macro_step_cpu_best = {best[(root, host)] / steps * 1e6:.1f}")
     for root in roots:  # the same computation?
         for host in hosts:
             reference = "ours" if host in ("floor", "fmpy-loop") else "ours-jacobi"
@@ -324,6 +334,8 @@ def main(argv=None) -> int:
                 if host != "floor":
                     ratio = median[(root, host, "loop_cpu_s")] / median[(root, "floor", "loop_cpu_s")]
                     print(f"{labels[root]}_{host.replace('-', '_')}_cpu_over_floor_ratio = {ratio:.2f}")
+                    ratio = best[(root, host)] / best[(root, "floor")]
+                    print(f"{labels[root]}_{host.replace('-', '_')}_cpu_over_floor_ratio_best = {ratio:.2f}")
     for root in roots[1:]:  # this checkout against each other one
         for host in hosts:
             for key in ("loop_wall_s", "loop_cpu_s", "process_s"):

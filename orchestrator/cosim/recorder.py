@@ -64,7 +64,7 @@ class ColumnFile:
 class Recorder:
     """Record time + `signals` into `path` (CSV)."""
 
-    def __init__(self, path: Path, signals: Sequence[Signal], block_rows: int = 100):
+    def __init__(self, path: Path, signals: Sequence[Signal], block_rows: int = 1000):
         self.path = Path(path)
         self.signals = list(signals)
         reals = [s for s in self.signals if s.vector == "Real"]
