@@ -448,7 +448,7 @@ class PamFmuBase(Fmi2Slave):
         the rest. The binary serves gets of all of them and sets of the Real inputs; `do_step`
         reads the Real inputs from it and writes the changing values into it. Inputs of the
         other types and String outputs stay with pythonfmu."""
-        pulls, pushes, self._pull_dynamic = [], [], None
+        pulls, pushes, self._pull_dynamic, other_dynamic = [], [], None, False
         for kind, table in self._by_type.items():
             inputs, dynamic, static = [], [], []
             for vr, var in table.items():
@@ -458,6 +458,7 @@ class PamFmuBase(Fmi2Slave):
                 elif var.variability in (Fmi2Variability.continuous, Fmi2Variability.discrete):
                     if kind is not String:
                         dynamic.append(vr)
+                    other_dynamic = other_dynamic or kind is not Real  # an output or local of another type
                 else:
                     static.append(vr)
             if not (inputs or dynamic or static):
@@ -479,7 +480,9 @@ class PamFmuBase(Fmi2Slave):
         self._step_function = self._step_from_binary  # kept alive here: the binary borrows it
         self._binary.set_step_function(self._step_function)
         self._resume_function = self._resume_from_compiled  # the same
-        self._can_compile = self._pull_dynamic is not None and self._binary.set_resume_function(self._resume_function)
+        # a compiled step writes Real values only: an FMU with changing values of another type has none
+        self._can_compile = (self._pull_dynamic is not None and not other_dynamic
+                             and self._binary.set_resume_function(self._resume_function))
 
     def _resume_from_compiled(self) -> None:
         """Read back what compiled steps changed (`fmus.fmu_binary.CompiledStep`): the time
@@ -573,7 +576,8 @@ class PamFmuBase(Fmi2Slave):
 
     def compiled_step(self) -> Optional[fmu_binary.CompiledStep]:
         """The compiled form of `step` for the configuration `initialize` built, or None
-        (override; called once, after it). It must compute bit for bit what `step` computes,
+        (override; called once, after it, where the FMU's only changing values are Reals with
+        plain attributes). It must compute bit for bit what `step` computes,
         and leave to `step` every step it would not take as `step` does: anything that logs,
         refuses or needs Python. `real_slot` gives each variable's place in the Real store."""
         return None
