@@ -5,7 +5,9 @@
    processes killed by a signal at exit (SIGABRT "corrupted double-linked list" was the
    symptom of pythonfmu 0.7's use-after-free at exit, see fmus/pythonfmu_exit.py).
 2. `--cycles M`: M instantiate/initialise/step/terminate/free cycles of each FMU in one
-   process: no crash, and the resident memory after the first and after the last cycle.
+   process: no crash, the resident memory after the first and after the last cycle, and the
+   FMU's Python slaves still alive after a collection of cyclic garbage (0: nothing leaks;
+   the growth is then garbage awaiting the collector and memory the allocator keeps).
 
     .venv/bin/python benchmarks/fmu_process_exits.py                    # 200 processes, 1000 cycles
     .venv/bin/python benchmarks/fmu_process_exits.py --processes 30 --cycles 100   # quick
@@ -78,6 +80,10 @@ def main(argv=None) -> int:
             print(f"cycles_{name}_rss_first_MiB = {report['rss_first_kib'] / 1024:.1f}")
             print(f"cycles_{name}_rss_growth_MiB = {growth / 1024:.1f}")
             print(f"cycles_{name}_rss_growth_per_cycle_KiB = {growth / max(1, report['cycles'] - 1):.2f}")
+            if "slaves_alive_after_gc" in report:
+                print(f"cycles_{name}_slaves_alive_after_gc = {report['slaves_alive_after_gc']}")
+                after = report["rss_after_gc_kib"] - report["rss_first_kib"]
+                print(f"cycles_{name}_rss_growth_after_gc_per_cycle_KiB = {after / max(1, report['cycles'] - 1):.2f}")
     return 0
 
 

@@ -58,7 +58,11 @@ def rss_kib() -> int:
 
 def run_cycles(fmu: Path, cycles: int) -> dict:
     """`cycles` x (instantiate, initialise, 5 steps, terminate, free) of one extracted FMU.
-    Returns the RSS after the first cycle and after the last [KiB]."""
+    Returns the RSS after the first cycle and after the last [KiB], and how many of the FMU's
+    Python slaves are still alive after a collection of cyclic garbage (a slave holds bound
+    methods of itself, so it waits for Python's cycle collector; one alive then is a leak)."""
+    import gc
+
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
@@ -84,7 +88,11 @@ def run_cycles(fmu: Path, cycles: int) -> dict:
                 rss.append(rss_kib())
     finally:
         shutil.rmtree(folder, ignore_errors=True)
-    return {"cycles": cycles, "rss_first_kib": rss[0], "rss_last_kib": rss[-1]}
+    gc.collect()
+    model = md.coSimulation.modelIdentifier
+    alive = sum(1 for o in gc.get_objects() if type(o).__name__ == model and hasattr(o, "do_step"))
+    return {"cycles": cycles, "rss_first_kib": rss[0], "rss_last_kib": rss[-1], "slaves_alive_after_gc": alive,
+            "rss_after_gc_kib": rss_kib()}
 
 
 def main(argv: list[str]) -> int:
