@@ -12,6 +12,7 @@ import math
 import os
 import subprocess
 import sys
+import termios
 import threading
 from itertools import pairwise
 from pathlib import Path
@@ -206,6 +207,33 @@ def test_handshake_times_out_naming_the_port_when_nothing_answers():
     finally:
         os.close(master)
         os.close(slave_end)
+
+
+@pytest.mark.parametrize("baudrate", [None, 460800])
+def test_the_port_opens_at_the_line_rate_asked_for(baudrate):
+    """The master sets the tty's line rate (termios, as a UART driver takes it): 115200 Bd
+    unless told otherwise (the firmware's default), else the rate a 5 ms period needs."""
+    master, slave_end = os.openpty()
+    try:
+        options = {} if baudrate is None else {"baudrate": baudrate}
+        with pytest.raises(HilLinkError):  # nothing answers: the port was opened and configured
+            connect(os.ttyname(slave_end), handshake_timeout=0.2, hello_interval=0.1, **options)
+        speeds = termios.tcgetattr(slave_end)[4:6]  # ispeed, ospeed of the tty (kept while it is open)
+        expected = termios.B115200 if baudrate is None else termios.B460800
+        assert speeds == [expected, expected]
+    finally:
+        os.close(master)
+        os.close(slave_end)
+
+
+def test_a_line_rate_that_is_not_a_positive_integer_is_refused_by_name():
+    for bad in (0, -9600, 115200.0):
+        with pytest.raises(ValueError, match="invalid baudrate"):
+            HilSlave("/dev/null", FirstOrderPlant.schema, baudrate=bad)
+    cli = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", "pdff-spring-gear", "--plant-port",
+                          "/dev/null", "--plant-baudrate", "0", "--no-plots"], capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert cli.returncode != 0 and "--plant-baudrate 0" in cli.stderr, cli.stderr
 
 
 def test_socket_url_works_like_a_pty(start_emulator):

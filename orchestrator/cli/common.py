@@ -21,6 +21,16 @@ def add_rt_priority_option(p) -> None:
                    help="run the paced loop under SCHED_FIFO priority P (1-99; needs root or CAP_SYS_NICE)")
 
 
+#: the line rate a rig's UART runs at unless --plant-baudrate says otherwise (the firmware's PAMRIG_BAUD)
+DEFAULT_PLANT_BAUDRATE = 115200
+
+
+def add_plant_baudrate_option(p) -> None:
+    p.add_argument("--plant-baudrate", type=int, default=DEFAULT_PLANT_BAUDRATE, metavar="BD",
+                   help=f"line rate of the rig's serial port in Bd (default {DEFAULT_PLANT_BAUDRATE}; a 5 ms period "
+                        "needs at least 460800 on a UART; ptys, USB CDC and sockets ignore it)")
+
+
 def check_rt_priority(priority: int, paced: bool) -> None:
     """Refuse --rt-priority without a paced run, or when the OS would refuse it (before any rig is touched)."""
     from orchestrator.cosim.pacing import RealTimeSchedulingRefused, realtime_scheduling
@@ -110,10 +120,15 @@ class ProgressBar:
             self.shown = False
 
 
-def hil_plant(system, instance: str, port: str, fmus: Path, handshake_timeout: float):
-    """A `HilSlave` on `port` that must carry exactly the signals of `instance`'s plant FMU."""
+def hil_plant(system, instance: str, port: str, fmus: Path, handshake_timeout: float,
+              baudrate: int = DEFAULT_PLANT_BAUDRATE):
+    """A `HilSlave` on `port` (at `baudrate` Bd) that must carry exactly the signals of
+    `instance`'s plant FMU."""
     from orchestrator.hil.schema import Schema
     from orchestrator.hil.slave import HilSlave
+
+    if baudrate <= 0:
+        raise CliError(f"--plant-baudrate {baudrate}: the line rate must be a positive number of Bd")
 
     if instance not in system.components:
         raise CliError(f"--plant-instance {instance!r}: no such component "
@@ -127,4 +142,4 @@ def hil_plant(system, instance: str, port: str, fmus: Path, handshake_timeout: f
               f"({', '.join(sorted(component.parameters))}) are not sent to it (an emulated rig takes them "
               f"with `pamcosim rig-emulator --scenario {system.name}`)", file=sys.stderr)
     return HilSlave(port, Schema.from_model_description(fmu), name=instance, step_size=component.step,
-                    handshake_timeout=handshake_timeout)
+                    handshake_timeout=handshake_timeout, baudrate=baudrate)

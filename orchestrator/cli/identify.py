@@ -12,8 +12,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from orchestrator.cli.common import (CliError, ProgressBar, add_rt_priority_option, apply_overrides,
-                                     check_rt_priority, hil_plant)
+from orchestrator.cli.common import (CliError, ProgressBar, add_plant_baudrate_option, add_rt_priority_option,
+                                     apply_overrides, check_rt_priority, hil_plant)
 from orchestrator.paths import fmu_dir
 
 #: file names inside --out
@@ -64,6 +64,7 @@ def add_parser(sub):
     p.add_argument("--fmu-dir", type=Path, default=None, help="where the FMUs are (default: build/fmus)")
     p.add_argument("--plant-port", default=None, metavar="PORT",
                    help="run the experiment on a HIL rig at PORT instead of the plant FMU (real time)")
+    add_plant_baudrate_option(p)
     add_rt_priority_option(p)
     p.set_defaults(handler=run)
 
@@ -258,7 +259,7 @@ def new_record(args) -> tuple:
     try:
         rig = None
         if args.plant_port:
-            rig = hil_plant(system, "plant", args.plant_port, args.fmu_dir or fmu_dir(), 5.0)
+            rig = hil_plant(system, "plant", args.plant_port, args.fmu_dir or fmu_dir(), 5.0, args.plant_baudrate)
         record = run_experiment(system, out_dir, args.fmu_dir or fmu_dir(), progress=bar, rig=rig,
                                 rt_priority=args.rt_priority)
     except (ScenarioError, SlaveError, RuntimeError, RealTimeSchedulingRefused) as error:

@@ -49,7 +49,8 @@ def run(args) -> int:
     fmus = args.fmu_dir or fmu_dir()
     bar = ProgressBar()
     try:
-        replace = {"plant": hil_plant(system, "plant", args.plant_port, fmus, 5.0)} if args.plant_port else None
+        replace = ({"plant": hil_plant(system, "plant", args.plant_port, fmus, 5.0, args.plant_baudrate)}
+                   if args.plant_port else None)
         result = run_system(system, out_dir, fmus, replace=replace, rt_priority=args.rt_priority, plot=False,
                             progress=bar)
     except (ScenarioError, SlaveError, RuntimeError, RealTimeSchedulingRefused) as error:

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from orchestrator.cli.common import (CliError, ProgressBar, add_rt_priority_option, apply_overrides,
-                                     check_rt_priority, hil_plant)
+from orchestrator.cli.common import (CliError, ProgressBar, add_plant_baudrate_option, add_rt_priority_option,
+                                     apply_overrides, check_rt_priority, hil_plant)
 from orchestrator.paths import fmu_dir
 
 #: the scenario `pamcosim run` and `make run` use when none is named
@@ -33,6 +33,7 @@ def add_parser(sub):
                         "socket://host:port); implies --real-time")
     p.add_argument("--plant-instance", default="plant", metavar="NAME",
                    help="the component the rig replaces (default: plant)")
+    add_plant_baudrate_option(p)
     p.add_argument("--handshake-timeout", type=float, default=5.0,
                    help="seconds to wait for the rig's HELLO after opening the port (boards that reset on open)")
     add_rt_priority_option(p)
@@ -83,7 +84,7 @@ def run(args) -> int:
         check_rt_priority(args.rt_priority, paced=args.real_time or bool(args.plant_port))
         if args.plant_port:
             replace[args.plant_instance] = hil_plant(system, args.plant_instance, args.plant_port, fmus,
-                                                     args.handshake_timeout)
+                                                     args.handshake_timeout, args.plant_baudrate)
         result = run_system(system, out_dir, fmus, stop_time=args.stop_time, replace=replace,
                             real_time=args.real_time, rt_priority=args.rt_priority, progress=bar,
                             plot=not args.no_plots)

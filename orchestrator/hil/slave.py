@@ -198,6 +198,7 @@ class HilSlave(Slave):
     ) -> None:
         checks = {
             "step_size": step_size > 0,
+            "baudrate": isinstance(baudrate, int) and baudrate > 0,
             "handshake_timeout": handshake_timeout > 0,
             "hello_interval": hello_interval > 0,
             "reply_deadline": reply_deadline is None or reply_deadline > 0,
