@@ -7,7 +7,17 @@ stall limit, the rig's watchdog). A real-time policy, which a HIL user is told t
 """
 from __future__ import annotations
 
+import pytest
+
 from orchestrator.cosim.pacing import RealTimeSchedulingRefused, realtime_scheduling
+
+#: A real-time test that fails runs again, at most twice (pytest-rerunfailures), each attempt
+#: with fresh fixtures and every assertion. SCHED_FIFO orders the processes inside this
+#: machine, but on a shared VM the hypervisor can still take a vCPU away for longer than a
+#: 5 ms link tolerates (10-20 ms): /proc/stat counted 5 s of such steal time in a 34 s run
+#: of the firmware tests, which then failed with a stall or a rig watchdog. A defect fails
+#: all three attempts.
+REAL_TIME_RERUNS = pytest.mark.flaky(reruns=2, reruns_delay=2)
 
 #: SCHED_FIFO priority of the tests' real-time master loops (below the kernel's threaded IRQs at 50)
 RT_PRIORITY = 20

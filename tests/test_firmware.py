@@ -20,6 +20,7 @@ from orchestrator.hil.protocol import FrameDecoder, Hello, ProtocolError, decode
 from orchestrator.hil.rig import RigEmulator
 from orchestrator.cosim.system import scenario_path
 from orchestrator.hil.plant_adapters import SpringGearArmAdapter
+from tests.realtime_support import REAL_TIME_RERUNS
 
 
 def plant_settings() -> list[str]:
@@ -36,6 +37,7 @@ REPO = Path(__file__).resolve().parents[1]
 FIRMWARE = REPO / "firmware"
 VECTORS = FIRMWARE / "test_vectors" / "protocol_v1.txt"
 
+pytestmark = REAL_TIME_RERUNS
 needs_compiler = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None,
                                     reason="the firmware tests compile the C core: they need cc and make")
 

@@ -10,7 +10,9 @@ import sys
 import pytest
 
 from tests.readme_commands import as_subprocess, readme_commands
-from tests.realtime_support import PACED_PRIORITY
+from tests.realtime_support import PACED_PRIORITY, REAL_TIME_RERUNS
+
+pytestmark = REAL_TIME_RERUNS
 
 #: the README's placeholder for the device the emulator prints
 DEVICE = "/dev/pts/N"

@@ -28,7 +28,9 @@ from orchestrator.hil.plant_adapters import LinkModelAdapter
 from orchestrator.hil.schema import Schema
 from orchestrator.hil.slave import HilLinkError, HilSlave
 from tests.hil_stand_in_plant import START_OUTPUT, TIME_CONSTANT_S, FirstOrderPlant
-from tests.realtime_support import PACED_PRIORITY
+from tests.realtime_support import PACED_PRIORITY, REAL_TIME_RERUNS
+
+pytestmark = REAL_TIME_RERUNS
 
 REPO = Path(__file__).resolve().parents[1]
 STAND_IN = "tests.hil_stand_in_plant:FirstOrderPlant"
